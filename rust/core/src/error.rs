@@ -1,0 +1,61 @@
+//! The core's single error type. The bindings map every variant to `ValueError`.
+
+use std::fmt;
+
+/// Everything that can go wrong on user input. Each variant names the field and the value.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Error {
+    /// A parameter has a value outside its domain.
+    InvalidParam { field: String, value: String, expected: String },
+    /// An array has the wrong shape.
+    Shape { field: String, got: String, expected: String },
+    /// A scenario could not be parsed or names an unknown scenario.
+    Scenario(String),
+    /// The operation needs a state that is not there (e.g. `step` before `reset`).
+    State(String),
+}
+
+impl Error {
+    pub fn param(field: impl Into<String>, value: impl fmt::Display, expected: impl Into<String>) -> Self {
+        Error::InvalidParam { field: field.into(), value: value.to_string(), expected: expected.into() }
+    }
+    pub fn shape(field: impl Into<String>, got: impl Into<String>, expected: impl Into<String>) -> Self {
+        Error::Shape { field: field.into(), got: got.into(), expected: expected.into() }
+    }
+}
+
+impl fmt::Display for Error {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Error::InvalidParam { field, value, expected } => {
+                write!(f, "invalid value for `{field}`: {value} (expected {expected})")
+            }
+            Error::Shape { field, got, expected } => {
+                write!(f, "wrong shape for `{field}`: got {got}, expected {expected}")
+            }
+            Error::Scenario(msg) => write!(f, "scenario error: {msg}"),
+            Error::State(msg) => write!(f, "{msg}"),
+        }
+    }
+}
+
+impl std::error::Error for Error {}
+
+pub type Result<T> = std::result::Result<T, Error>;
+
+/// Checks that `x` is finite; names the field otherwise.
+pub fn check_finite(field: &str, x: f64) -> Result<()> {
+    if x.is_finite() {
+        Ok(())
+    } else {
+        Err(Error::param(field, x, "a finite number"))
+    }
+}
+
+/// Checks that every element of `xs` is finite, naming the first bad index.
+pub fn check_all_finite(field: &str, xs: &[f64]) -> Result<()> {
+    match xs.iter().position(|x| !x.is_finite()) {
+        None => Ok(()),
+        Some(i) => Err(Error::param(format!("{field}[{i}]"), xs[i], "a finite number")),
+    }
+}

@@ -1,0 +1,12 @@
+//! safemerge-core: the probabilistic CBF safety filter with adaptive α of Lyu, Luo and Dolan,
+//! "Probabilistic Safety-Assured Adaptive Merging Control for Autonomous Vehicles", and a
+//! ramp-merging simulator built around it. No Python in here; see `rust/py` for the bindings.
+
+pub mod cbf;
+pub mod error;
+pub mod filter;
+pub mod qp;
+
+pub use cbf::{Agent, ChanceMode, Mat2, PairTerm, Vec2};
+pub use error::{Error, Result};
+pub use filter::{FilterConfig, FilterInput, FilterMode, FilterStep, PlanarStep, SafetyFilter};

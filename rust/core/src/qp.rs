@@ -1,0 +1,197 @@
+//! The filter's quadratic programs.
+//!
+//! * 1-D (the paper's reduction): minimize (a − ū)² over an interval intersection, solved exactly.
+//! * The smallest feasible α over all constraints together, exactly (pairwise crossings).
+//! * The least-violation action when no α works: an exact minimax of lines on an interval.
+//! * n-D (the planar form): a box- and halfspace-constrained QP solved by Clarabel.
+
+use crate::cbf::PairTerm;
+
+/// Relative tolerance for calling an interval non-empty; absorbs rounding at α = α*.
+pub const REL_TOL: f64 = 1e-9;
+
+/// The set {a ∈ [lo, hi] : A_m·a ≤ b_m(α) ∀m} at one α.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Interval {
+    pub lo: f64,
+    pub hi: f64,
+    /// All constraints with A = 0 hold (they do not depend on a).
+    pub zero_slope_ok: bool,
+}
+
+impl Interval {
+    /// Non-empty up to rounding.
+    pub fn is_nonempty(&self) -> bool {
+        self.zero_slope_ok && self.lo <= self.hi + REL_TOL * (1.0 + self.lo.abs() + self.hi.abs())
+    }
+    /// The point of the interval closest to `u` (the 1-D QP's solution); at a rounding-level
+    /// empty interval, its midpoint.
+    pub fn project(&self, u: f64) -> f64 {
+        if self.lo <= self.hi {
+            u.clamp(self.lo, self.hi)
+        } else {
+            0.5 * (self.lo + self.hi)
+        }
+    }
+}
+
+/// Intersects the box [lo, hi] with every constraint A·a ≤ α·h − T.
+pub fn feasible_interval(terms: &[PairTerm], alpha: f64, lo: f64, hi: f64) -> Interval {
+    let (mut l, mut u, mut ok) = (lo, hi, true);
+    for c in terms {
+        let b = c.b(alpha);
+        if c.a > 0.0 {
+            u = u.min(b / c.a);
+        } else if c.a < 0.0 {
+            l = l.max(b / c.a);
+        } else {
+            ok &= b >= -REL_TOL * (1.0 + (alpha * c.h).abs() + c.t.abs());
+        }
+    }
+    Interval { lo: l, hi: u, zero_slope_ok: ok }
+}
+
+/// The exact smallest α ≥ 0 at which the constraint set is non-empty, or +∞ when none exists
+/// (some h ≤ 0). With h > 0 every bound a ≤ (αh − T)/A (A > 0) rises and every bound
+/// a ≥ (αh − T)/A (A < 0) falls as α grows, so each (upper, lower) pair, box included, is one
+/// linear inequality in α with positive slope: α* is the largest of their crossing points.
+pub fn alpha_min(terms: &[PairTerm], lo: f64, hi: f64) -> f64 {
+    let mut best = 0.0_f64;
+    for ci in terms {
+        if ci.h <= 0.0 {
+            return f64::INFINITY;
+        }
+        // Against the box (A = 0 included: α ≥ T/h). This is the paper's α_feasible.
+        let bound = if ci.a >= 0.0 { lo } else { hi };
+        best = best.max((bound * ci.a + ci.t) / ci.h);
+        if ci.a <= 0.0 {
+            continue;
+        }
+        // Upper bound i against every lower bound j: (αh_i − T_i)/A_i ≥ (αh_j − T_j)/A_j.
+        // Multiplying by A_i·A_j < 0 gives the cancellation-free form below (denominator < 0).
+        for cj in terms.iter().filter(|c| c.a < 0.0) {
+            let num = ci.t * cj.a - cj.t * ci.a;
+            let den = ci.h * cj.a - cj.h * ci.a;
+            best = best.max(num / den);
+        }
+    }
+    best
+}
+
+/// The deterministic least-violation action when no α makes the set non-empty:
+/// minimizes max_m (A_m·a − b_m)/w_m over [lo, hi], w_m = 2·Δt·‖Δx_m‖ (so each violation is an
+/// acceleration), then takes the minimizer closest to `u_nom`. Exact: the maximum of lines is
+/// convex and piecewise linear, so its minimum lies at an end of the interval or at a crossing of
+/// a rising and a falling line.
+pub fn least_violation(terms: &[PairTerm], alpha: f64, dt: f64, lo: f64, hi: f64, u_nom: f64) -> f64 {
+    if terms.is_empty() {
+        return u_nom.clamp(lo, hi);
+    }
+    let line = |c: &PairTerm| {
+        let w = (2.0 * dt * c.dist).max(f64::MIN_POSITIVE);
+        (c.a / w, -c.b(alpha) / w) // g(a) = slope·a + offset
+    };
+    let worst = |a: f64| terms.iter().map(|c| {
+        let (s, o) = line(c);
+        s * a + o
+    }).fold(f64::NEG_INFINITY, f64::max);
+    let mut best_v = worst(lo);
+    let mut consider = |a: f64| {
+        if a >= lo && a <= hi {
+            best_v = best_v.min(worst(a));
+        }
+    };
+    consider(hi);
+    for ci in terms {
+        let (si, oi) = line(ci);
+        if si <= 0.0 {
+            continue;
+        }
+        for cj in terms {
+            let (sj, oj) = line(cj);
+            if sj < 0.0 {
+                consider((oj - oi) / (si - sj));
+            }
+        }
+    }
+    // Every point where the worst violation is within rounding of the minimum.
+    let tol = REL_TOL * (1.0 + best_v.abs());
+    let (mut l, mut u) = (lo, hi);
+    for c in terms {
+        let (s, o) = line(c);
+        let rhs = best_v + tol - o;
+        if s > 0.0 {
+            u = u.min(rhs / s);
+        } else if s < 0.0 {
+            l = l.max(rhs / s);
+        }
+    }
+    if l <= u { u_nom.clamp(l, u) } else { 0.5 * (l + u) }
+}
+
+/// A QP: minimize ‖x − x_nom‖² subject to lo ≤ x ≤ hi and G·x ≤ g (rows of G given densely).
+#[derive(Debug, Clone, PartialEq)]
+pub struct QpProblem {
+    pub x_nom: Vec<f64>,
+    pub lo: Vec<f64>,
+    pub hi: Vec<f64>,
+    pub g_rows: Vec<Vec<f64>>,
+    pub g: Vec<f64>,
+}
+
+/// The outcome of a QP.
+#[derive(Debug, Clone, PartialEq)]
+pub enum QpOutcome {
+    Solved(Vec<f64>),
+    Infeasible,
+    /// The solver stopped for another reason (iteration limit, numerical trouble).
+    Failed(String),
+}
+
+/// Solves a [`QpProblem`] with Clarabel (interior point), used by the planar filter and as the
+/// reference the exact 1-D solution is tested against.
+pub fn solve_clarabel(p: &QpProblem) -> QpOutcome {
+    use clarabel::algebra::CscMatrix;
+    use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
+
+    let n = p.x_nom.len();
+    // ½xᵀ(2I)x − 2x_nomᵀx has the same minimizer as ‖x − x_nom‖².
+    let pm = CscMatrix::new(n, n, (0..=n).collect(), (0..n).collect(), vec![2.0; n]);
+    let q: Vec<f64> = p.x_nom.iter().map(|x| -2.0 * x).collect();
+    // Rows: G (m rows), then x ≤ hi (n rows), then −x ≤ −lo (n rows); all in the non-negative cone.
+    let m = p.g_rows.len();
+    let rows = m + 2 * n;
+    let mut dense = vec![vec![0.0; n]; rows];
+    let mut b = Vec::with_capacity(rows);
+    for (k, r) in p.g_rows.iter().enumerate() {
+        dense[k][..n].copy_from_slice(&r[..n]);
+        b.push(p.g[k]);
+    }
+    for i in 0..n {
+        dense[m + i][i] = 1.0;
+        b.push(p.hi[i]);
+    }
+    for i in 0..n {
+        dense[m + n + i][i] = -1.0;
+        b.push(-p.lo[i]);
+    }
+    let am = CscMatrix::from(&dense);
+    let cones = [SupportedConeT::NonnegativeConeT(rows)];
+    let settings = DefaultSettingsBuilder::default()
+        .verbose(false)
+        .tol_gap_abs(1e-10)
+        .tol_gap_rel(1e-10)
+        .tol_feas(1e-10)
+        .build()
+        .expect("static Clarabel settings are valid");
+    let mut solver = match DefaultSolver::new(&pm, &q, &am, &b, &cones, settings) {
+        Ok(s) => s,
+        Err(e) => return QpOutcome::Failed(format!("{e:?}")),
+    };
+    solver.solve();
+    match solver.solution.status {
+        SolverStatus::Solved | SolverStatus::AlmostSolved => QpOutcome::Solved(solver.solution.x.clone()),
+        SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => QpOutcome::Infeasible,
+        s => QpOutcome::Failed(format!("{s:?}")),
+    }
+}
