@@ -59,3 +59,21 @@ pub fn check_all_finite(field: &str, xs: &[f64]) -> Result<()> {
         Some(i) => Err(Error::param(format!("{field}[{i}]"), xs[i], "a finite number")),
     }
 }
+
+/// Checks that a 2×2 covariance [[a, b], [c, d]] is finite, symmetric and positive semidefinite.
+pub fn check_cov(field: &str, m: [[f64; 2]; 2]) -> Result<()> {
+    let [[a, b], [c, d]] = m;
+    let show = || format!("[[{a}, {b}], [{c}, {d}]]");
+    if ![a, b, c, d].iter().all(|x| x.is_finite()) {
+        return Err(Error::param(field, show(), "a finite matrix"));
+    }
+    let scale = 1.0 + a.abs().max(d.abs());
+    if (b - c).abs() > 1e-9 * scale {
+        return Err(Error::param(field, show(), "a symmetric matrix"));
+    }
+    let tol = 1e-12 * scale * scale;
+    if a < -tol || d < -tol || a * d - b * c < -tol {
+        return Err(Error::param(field, show(), "a positive semidefinite matrix"));
+    }
+    Ok(())
+}

@@ -10,3 +10,11 @@ pub mod qp;
 pub use cbf::{Agent, ChanceMode, Mat2, PairTerm, Vec2};
 pub use error::{Error, Result};
 pub use filter::{FilterConfig, FilterInput, FilterMode, FilterStep, PlanarStep, SafetyFilter};
+pub mod driver;
+pub mod road;
+pub mod scenario;
+pub mod sim;
+pub mod vehicle;
+
+pub use scenario::Scenario;
+pub use sim::{Simulator, StepRecord, Trajectory};

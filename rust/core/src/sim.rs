@@ -1,0 +1,352 @@
+//! The ramp-merging simulator: the ego driven through the safety filter, human drivers around it.
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::cbf::Agent;
+use crate::driver::DriverKind;
+use crate::error::{check_finite, Error, Result};
+use crate::filter::{FilterConfig, FilterInput, FilterStep, SafetyFilter};
+use crate::road::Road;
+use crate::scenario::Scenario;
+use crate::vehicle::Vehicle;
+
+/// What one step did and where it left the world.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct StepRecord {
+    /// Simulated time after the step (s).
+    pub time: f64,
+    pub u_nominal: f64,
+    /// The filter's decision (computed at the state before the step).
+    pub filter: FilterStep,
+    /// Smallest centre distance from the ego to another vehicle after the step (+∞ if none).
+    pub min_distance: f64,
+    /// A centre distance fell below the vehicle length.
+    pub collision: bool,
+    /// A centre distance fell below R_safe.
+    pub violation: bool,
+    pub ego_s: f64,
+    pub ego_v: f64,
+}
+
+/// A seeded simulator. One RNG stream per simulator; `reset(Some(seed))` is reproducible bit for bit.
+#[derive(Debug, Clone)]
+pub struct Simulator {
+    scenario: Scenario,
+    road: Road,
+    filter: SafetyFilter,
+    rng: ChaCha8Rng,
+    ego: Vehicle,
+    others: Vec<Vehicle>,
+    steps_done: usize,
+    started: bool,
+    agents: Vec<Agent>,
+    human_acc: Vec<f64>,
+    distances: Vec<f64>,
+    last: StepRecord,
+}
+
+impl Simulator {
+    /// `filter` replaces the scenario's filter configuration when given.
+    pub fn new(mut scenario: Scenario, filter: Option<FilterConfig>, seed: u64) -> Result<Self> {
+        if let Some(f) = filter {
+            scenario.filter = f;
+        }
+        scenario.validate()?;
+        let filter = SafetyFilter::new(scenario.filter)?;
+        let road = Road::new(scenario.road.ramp_angle_deg);
+        let mut sim = Simulator {
+            ego: Vehicle::ego(&scenario.ego),
+            others: Vec::new(),
+            scenario,
+            road,
+            filter,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            steps_done: 0,
+            started: false,
+            agents: Vec::new(),
+            human_acc: Vec::new(),
+            distances: Vec::new(),
+            last: StepRecord::default(),
+        };
+        sim.reset(Some(seed));
+        Ok(sim)
+    }
+
+    pub fn scenario(&self) -> &Scenario {
+        &self.scenario
+    }
+    pub fn road(&self) -> &Road {
+        &self.road
+    }
+    pub fn filter(&self) -> &SafetyFilter {
+        &self.filter
+    }
+    pub fn ego(&self) -> &Vehicle {
+        &self.ego
+    }
+    pub fn others(&self) -> &[Vehicle] {
+        &self.others
+    }
+    pub fn steps_done(&self) -> usize {
+        self.steps_done
+    }
+    pub fn dt(&self) -> f64 {
+        self.scenario.filter.dt
+    }
+    pub fn last(&self) -> &StepRecord {
+        &self.last
+    }
+    /// Centre distances from the ego to each other vehicle, current state.
+    pub fn distances(&self) -> &[f64] {
+        &self.distances
+    }
+    /// Whether `step` may be called (after `reset`; stays true after episode end).
+    pub fn started(&self) -> bool {
+        self.started
+    }
+
+    /// Starts a new episode. With a seed the RNG stream is re-seeded; without, it continues.
+    /// A randomized scenario draws starts until one is recoverable (see [`Self::recoverable`]).
+    pub fn reset(&mut self, seed: Option<u64>) {
+        if let Some(s) = seed {
+            self.rng = ChaCha8Rng::seed_from_u64(s);
+        }
+        self.filter.reset();
+        self.steps_done = 0;
+        self.started = true;
+        if let Some(rc) = self.scenario.random {
+            for _ in 0..rc.max_tries {
+                let (ego, vehicles) = rc.sample(&mut self.rng);
+                self.place(Vehicle::ego(&ego), vehicles.iter().map(Vehicle::from_config).collect());
+                if self.recoverable() {
+                    break;
+                }
+            }
+        } else {
+            let vehicles = self.scenario.vehicles.iter().map(Vehicle::from_config).collect();
+            self.place(Vehicle::ego(&self.scenario.ego), vehicles);
+        }
+        self.last = StepRecord {
+            min_distance: self.min_distance(),
+            ego_s: self.ego.s,
+            ego_v: self.ego.v,
+            filter: FilterStep { alpha: self.scenario.filter.alpha, feasible: true, ..FilterStep::default() },
+            ..StepRecord::default()
+        };
+    }
+
+    fn place(&mut self, ego: Vehicle, others: Vec<Vehicle>) {
+        self.ego = ego;
+        self.others = others;
+        self.update_distances();
+    }
+
+    fn update_distances(&mut self) {
+        let pe = self.ego.position(&self.road);
+        self.distances.clear();
+        self.distances.extend(self.others.iter().map(|m| (pe - m.position(&self.road)).norm()));
+    }
+
+    fn min_distance(&self) -> f64 {
+        self.distances.iter().copied().fold(f64::INFINITY, f64::min)
+    }
+
+    /// A start is recoverable when every distance exceeds R_safe + one vehicle length and some α
+    /// makes the filter's constraint set non-empty.
+    pub fn recoverable(&mut self) -> bool {
+        let margin = self.scenario.filter.r_safe + self.scenario.road.vehicle_length;
+        if self.distances.iter().any(|&d| d <= margin) {
+            return false;
+        }
+        self.fill_agents(false);
+        let ego = self.ego.agent(&self.road);
+        let dir = self.ego.tangent(&self.road);
+        let mut probe = self.filter.clone();
+        probe.filter(&FilterInput { ego: &ego, dir, others: &self.agents, u_nominal: 0.0, alpha_nominal: None }).alpha_min.is_finite()
+    }
+
+    /// World-frame agents of the other vehicles; with `with_acc`, their current accelerations.
+    fn fill_agents(&mut self, with_acc: bool) {
+        self.agents.clear();
+        for (i, m) in self.others.iter().enumerate() {
+            let mut a = m.agent(&self.road);
+            if with_acc {
+                a.acc = m.tangent(&self.road) * self.human_acc[i];
+            }
+            self.agents.push(a);
+        }
+    }
+
+    /// The human drivers' accelerations at the current state.
+    fn compute_human_acc(&mut self) {
+        let len = self.scenario.road.vehicle_length;
+        self.human_acc.clear();
+        for (i, m) in self.others.iter().enumerate() {
+            let a = match m.driver {
+                DriverKind::Constant => 0.0,
+                DriverKind::Idm => {
+                    // The nearest vehicle ahead on this vehicle's path, the ego included.
+                    let leader = std::iter::once(&self.ego)
+                        .chain(self.others.iter().enumerate().filter(|(j, _)| *j != i).map(|(_, o)| o))
+                        .filter(|o| o.s > m.s && Road::shares_path(m.lane, o.lane, o.s))
+                        .min_by(|a, b| a.s.total_cmp(&b.s))
+                        .map(|o| (o.s - m.s - len, o.v));
+                    self.scenario.idm.accel(m.v, m.v_desired, leader)
+                }
+            };
+            self.human_acc.push(a);
+        }
+    }
+
+    /// Validates a nominal action without touching the state.
+    pub fn check_action(&self, u_nominal: f64, alpha_nominal: Option<f64>) -> Result<()> {
+        if !self.started {
+            return Err(Error::State("step() called before reset()".into()));
+        }
+        check_finite("u_nominal", u_nominal)?;
+        if let Some(a) = alpha_nominal {
+            check_finite("alpha_nominal", a)?;
+            if a < 0.0 {
+                return Err(Error::param("alpha_nominal", a, "alpha_nominal >= 0"));
+            }
+        }
+        Ok(())
+    }
+
+    /// Advances one step with nominal acceleration ū (and optionally a nominal ᾱ for this step).
+    pub fn step(&mut self, u_nominal: f64, alpha_nominal: Option<f64>) -> Result<StepRecord> {
+        self.check_action(u_nominal, alpha_nominal)?;
+        Ok(self.step_unchecked(u_nominal, alpha_nominal))
+    }
+
+    /// [`Self::step`] for inputs already checked (the batch hot path).
+    pub fn step_unchecked(&mut self, u_nominal: f64, alpha_nominal: Option<f64>) -> StepRecord {
+        self.compute_human_acc();
+        self.fill_agents(self.scenario.predict_others);
+        let ego = self.ego.agent(&self.road);
+        let dir = self.ego.tangent(&self.road);
+        let fs = self.filter.filter(&FilterInput { ego: &ego, dir, others: &self.agents, u_nominal, alpha_nominal });
+        let (dt, tau) = (self.dt(), self.scenario.road.lane_keeping_tau);
+        let (v_lo, v_hi) = (self.scenario.filter.v_min, self.scenario.filter.v_max);
+        self.ego.advance(&self.road, fs.u, dt, v_lo.min(self.ego.v), v_hi.max(self.ego.v), tau, &mut self.rng);
+        for (m, &a) in self.others.iter_mut().zip(&self.human_acc) {
+            m.advance(&self.road, a, dt, 0.0, f64::INFINITY, tau, &mut self.rng);
+        }
+        self.steps_done += 1;
+        self.update_distances();
+        let min_distance = self.min_distance();
+        self.last = StepRecord {
+            time: self.steps_done as f64 * dt,
+            u_nominal,
+            filter: fs,
+            min_distance,
+            collision: min_distance < self.scenario.road.vehicle_length,
+            violation: min_distance < self.scenario.filter.r_safe,
+            ego_s: self.ego.s,
+            ego_v: self.ego.v,
+        };
+        self.last
+    }
+
+    /// Runs `steps` steps with ū from `policy` (called with the simulator before each step).
+    pub fn rollout(&mut self, mut policy: impl FnMut(&Simulator) -> f64, steps: usize) -> Trajectory {
+        let mut tr = Trajectory::with_capacity(steps, self.others.len());
+        tr.push_state(self, None);
+        for _ in 0..steps {
+            let u = policy(self);
+            let u = if u.is_finite() { u } else { 0.0 };
+            let rec = self.step_unchecked(u, None);
+            tr.push_state(self, Some(&rec));
+        }
+        tr
+    }
+
+    /// The scenario's own constant ū (`ego.u_nominal`), the default planner of rollouts.
+    pub fn scenario_u_nominal(&self) -> f64 {
+        self.scenario.ego.u_nominal
+    }
+}
+
+/// A recorded rollout: row k is the state after k steps (row 0 the start); filter columns hold the
+/// decision that led to the row (row 0: NaN).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Trajectory {
+    pub n_others: usize,
+    pub time: Vec<f64>,
+    /// Positions, (steps+1) × (1 + n_others) × 2, ego first.
+    pub positions: Vec<f64>,
+    /// Velocities, same layout.
+    pub velocities: Vec<f64>,
+    /// Distances ego–other, (steps+1) × n_others.
+    pub distances: Vec<f64>,
+    /// h after the step, (steps+1) × n_others.
+    pub h: Vec<f64>,
+    pub u_nominal: Vec<f64>,
+    pub u: Vec<f64>,
+    pub alpha: Vec<f64>,
+    pub alpha_min: Vec<f64>,
+    pub active: Vec<bool>,
+    pub feasible: Vec<bool>,
+    pub alpha_dt_exceeds: Vec<bool>,
+    pub collision: Vec<bool>,
+    pub violation: Vec<bool>,
+}
+
+impl Trajectory {
+    fn with_capacity(steps: usize, n_others: usize) -> Self {
+        Trajectory { n_others, ..Default::default() }.reserve(steps + 1)
+    }
+
+    fn reserve(mut self, n: usize) -> Self {
+        self.time.reserve(n);
+        self.positions.reserve(n * 2 * (1 + self.n_others));
+        self
+    }
+
+    pub fn len(&self) -> usize {
+        self.time.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.time.is_empty()
+    }
+
+    fn push_state(&mut self, sim: &Simulator, rec: Option<&StepRecord>) {
+        let road = sim.road();
+        self.time.push(sim.steps_done() as f64 * sim.dt());
+        for v in std::iter::once(sim.ego()).chain(sim.others()) {
+            let p = v.position(road);
+            let vel = v.tangent(road) * v.v;
+            self.positions.extend([p.x, p.y]);
+            self.velocities.extend([vel.x, vel.y]);
+        }
+        let r2 = sim.scenario().filter.r_safe.powi(2);
+        self.distances.extend_from_slice(sim.distances());
+        self.h.extend(sim.distances().iter().map(|d| d * d - r2));
+        let nan = f64::NAN;
+        match rec {
+            Some(r) => {
+                self.u_nominal.push(r.u_nominal);
+                self.u.push(r.filter.u);
+                self.alpha.push(r.filter.alpha);
+                self.alpha_min.push(r.filter.alpha_min);
+                self.active.push(r.filter.active);
+                self.feasible.push(r.filter.feasible);
+                self.alpha_dt_exceeds.push(r.filter.alpha_dt_exceeds);
+                self.collision.push(r.collision);
+                self.violation.push(r.violation);
+            }
+            None => {
+                for col in [&mut self.u_nominal, &mut self.u, &mut self.alpha, &mut self.alpha_min] {
+                    col.push(nan);
+                }
+                self.active.push(false);
+                self.feasible.push(true);
+                self.alpha_dt_exceeds.push(false);
+                let md = sim.distances().iter().copied().fold(f64::INFINITY, f64::min);
+                self.collision.push(md < sim.scenario().road.vehicle_length);
+                self.violation.push(md < sim.scenario().filter.r_safe);
+            }
+        }
+    }
+}
