@@ -389,3 +389,48 @@ fn planar_least_violation(rows: &[[f64; 2]], terms: &[PairTerm], alpha: f64, dt:
         _ => clipped,
     }
 }
+
+/// Partial filter settings layered over a scenario's (e.g. from `gymnasium.make` keywords).
+/// Enums are strings here so that a bad value is reported with its field name.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FilterOverrides {
+    pub r_safe: Option<f64>,
+    pub eta: Option<f64>,
+    pub dt: Option<f64>,
+    pub u_min: Option<f64>,
+    pub u_max: Option<f64>,
+    pub alpha: Option<f64>,
+    pub mode: Option<String>,
+    pub chance: Option<String>,
+    pub v_min: Option<f64>,
+    pub v_max: Option<f64>,
+}
+
+impl FilterOverrides {
+    /// `base` with every given field replaced, validated.
+    pub fn apply(&self, base: FilterConfig) -> Result<FilterConfig> {
+        let mut c = base;
+        let set = |dst: &mut f64, src: Option<f64>| {
+            if let Some(x) = src {
+                *dst = x;
+            }
+        };
+        set(&mut c.r_safe, self.r_safe);
+        set(&mut c.eta, self.eta);
+        set(&mut c.dt, self.dt);
+        set(&mut c.u_min, self.u_min);
+        set(&mut c.u_max, self.u_max);
+        set(&mut c.alpha, self.alpha);
+        set(&mut c.v_min, self.v_min);
+        set(&mut c.v_max, self.v_max);
+        if let Some(m) = &self.mode {
+            c.mode = FilterMode::parse(m)?;
+        }
+        if let Some(k) = &self.chance {
+            c.chance = ChanceMode::parse(k)?;
+        }
+        c.validate()?;
+        Ok(c)
+    }
+}

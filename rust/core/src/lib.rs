@@ -9,7 +9,7 @@ pub mod qp;
 
 pub use cbf::{Agent, ChanceMode, Mat2, PairTerm, Vec2};
 pub use error::{Error, Result};
-pub use filter::{FilterConfig, FilterInput, FilterMode, FilterStep, PlanarStep, SafetyFilter};
+pub use filter::{FilterConfig, FilterOverrides, FilterInput, FilterMode, FilterStep, PlanarStep, SafetyFilter};
 pub mod driver;
 pub mod road;
 pub mod scenario;
@@ -18,3 +18,8 @@ pub mod vehicle;
 
 pub use scenario::Scenario;
 pub use sim::{Simulator, StepRecord, Trajectory};
+pub mod batch;
+pub mod env;
+
+pub use batch::{Autoreset, BatchEnv, BatchOut};
+pub use env::{ActionMode, EnvConfig, MergeEnv, RewardConfig, StepInfo, Transition};

@@ -152,11 +152,24 @@ impl Simulator {
         self.distances.iter().copied().fold(f64::INFINITY, f64::min)
     }
 
-    /// A start is recoverable when every distance exceeds R_safe + one vehicle length and some α
-    /// makes the filter's constraint set non-empty.
+    /// A start is recoverable when every distance exceeds R_safe + one vehicle length, some α
+    /// makes the filter's constraint set non-empty, and along the path each vehicle can be kept
+    /// R_safe away in the direction the filter will push: a vehicle behind (path gap g > 0,
+    /// closing at w) is escaped at U_max, one ahead is yielded to at U_min, i.e.
+    /// |g| − length − max(w, 0)²/(2·|U|) ≥ R_safe.
     pub fn recoverable(&mut self) -> bool {
-        let margin = self.scenario.filter.r_safe + self.scenario.road.vehicle_length;
-        if self.distances.iter().any(|&d| d <= margin) {
+        let f = self.scenario.filter;
+        let len = self.scenario.road.vehicle_length;
+        if self.distances.iter().any(|&d| d <= f.r_safe + len) {
+            return false;
+        }
+        let ego = self.ego;
+        let path_ok = self.others.iter().all(|m| {
+            let gap = ego.s - m.s;
+            let (closing, brake) = if gap >= 0.0 { (m.v - ego.v, f.u_max) } else { (ego.v - m.v, -f.u_min) };
+            gap.abs() - len - closing.max(0.0).powi(2) / (2.0 * brake) >= f.r_safe
+        });
+        if !path_ok {
             return false;
         }
         self.fill_agents(false);
@@ -249,17 +262,17 @@ impl Simulator {
         self.last
     }
 
-    /// Runs `steps` steps with ū from `policy` (called with the simulator before each step).
-    pub fn rollout(&mut self, mut policy: impl FnMut(&Simulator) -> f64, steps: usize) -> Trajectory {
+    /// Runs up to `steps` steps with ū from `policy` (called with the simulator before each
+    /// step), stopping at the first error the policy returns or a non-finite ū.
+    pub fn rollout<E: From<Error>>(&mut self, mut policy: impl FnMut(&Simulator) -> std::result::Result<f64, E>, steps: usize) -> std::result::Result<Trajectory, E> {
         let mut tr = Trajectory::with_capacity(steps, self.others.len());
         tr.push_state(self, None);
         for _ in 0..steps {
-            let u = policy(self);
-            let u = if u.is_finite() { u } else { 0.0 };
-            let rec = self.step_unchecked(u, None);
+            let u = policy(self)?;
+            let rec = self.step(u, None)?;
             tr.push_state(self, Some(&rec));
         }
-        tr
+        Ok(tr)
     }
 
     /// The scenario's own constant ū (`ego.u_nominal`), the default planner of rollouts.

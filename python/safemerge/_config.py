@@ -1,0 +1,36 @@
+"""Keyword arguments of the Gymnasium envs -> the dicts the Rust core takes."""
+
+from __future__ import annotations
+
+from typing import Any, Mapping, Optional
+
+FILTER_MODES = ("adaptive", "paper", "fixed", "none")
+
+
+def filter_overrides(
+    filter: str = "adaptive",
+    alpha: Optional[float] = None,
+    eta: Optional[float] = None,
+    r_safe: Optional[float] = None,
+    chance: Optional[str] = None,
+) -> dict:
+    """The filter settings layered over the scenario's; None keeps the scenario's value."""
+    out: dict[str, Any] = {"mode": filter}
+    for key, value in (("alpha", alpha), ("eta", eta), ("r_safe", r_safe), ("chance", chance)):
+        if value is not None:
+            out[key] = value
+    return out
+
+
+def env_config(
+    action: str = "accel",
+    alpha_range: tuple[float, float] = (0.0, 10.0),
+    k_nearest: int = 4,
+    reward: Optional[Mapping[str, float]] = None,
+) -> dict:
+    return {
+        "action": action,
+        "alpha_range": [float(alpha_range[0]), float(alpha_range[1])],
+        "k_nearest": int(k_nearest),
+        "reward": dict(reward or {}),
+    }

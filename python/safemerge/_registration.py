@@ -1,0 +1,32 @@
+"""Gymnasium ids: SafeMerge-v0 (randomized) and one id per paper scenario in envs/paper/."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+
+from . import _core
+
+# id -> embedded scenario name
+ENV_IDS = {
+    "SafeMerge-v0": "random",
+    "SafeMerge-Default-v0": "default",
+    "SafeMerge-Validity-v0": "validity",
+    "SafeMerge-FixedVsAdaptive-v0": "fixed_vs_adaptive",
+    "SafeMerge-AlphaBehind-v0": "alpha_behind",
+    "SafeMerge-AlphaAhead-v0": "alpha_ahead",
+    "SafeMerge-TwoVehiclesCase1-v0": "two_vehicles_case1",
+    "SafeMerge-TwoVehiclesCase2-v0": "two_vehicles_case2",
+}
+
+
+def register_envs() -> None:
+    for env_id, scenario in ENV_IDS.items():
+        if env_id in gym.registry:
+            continue
+        gym.register(
+            id=env_id,
+            entry_point="safemerge.envs:SafeMergeEnv",
+            vector_entry_point="safemerge.envs:SafeMergeVectorEnv",
+            max_episode_steps=int(_core.load_scenario(scenario)["steps"]),
+            kwargs={"scenario": scenario},
+        )

@@ -1,0 +1,200 @@
+//! N envs stepped together, in parallel across cores (rayon), writing into caller-owned buffers.
+//! Env i of a batch seeded with s is the single env seeded with s + i.
+
+use rayon::prelude::*;
+
+use crate::env::{EnvConfig, MergeEnv, StepInfo, Transition};
+use crate::error::{Error, Result};
+use crate::filter::FilterConfig;
+use crate::scenario::Scenario;
+
+/// When a finished sub-env starts its next episode (Gymnasium's `AutoresetMode`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Autoreset {
+    /// Gymnasium's default: the step after the last one resets (action ignored, reward 0).
+    NextStep,
+    /// SB3's convention: reset within the same step; the last observation goes to `final_obs`.
+    SameStep,
+}
+
+/// Caller-owned output buffers of one batch step (row i belongs to env i).
+pub struct BatchOut<'a> {
+    /// N × obs_dim.
+    pub obs: &'a mut [f32],
+    pub reward: &'a mut [f64],
+    pub terminated: &'a mut [bool],
+    pub truncated: &'a mut [bool],
+    /// SameStep only: N × obs_dim, the last observation of an episode that ended this step.
+    pub final_obs: &'a mut [f32],
+    /// Whether row i of `final_obs` is set (SameStep), or whether env i was reset at this step (NextStep).
+    pub reset_flag: &'a mut [bool],
+    pub info: &'a mut [StepInfo],
+}
+
+/// Below this many envs per thread the batch steps sequentially (rayon's overhead would dominate).
+const MIN_PER_TASK: usize = 32;
+
+#[derive(Debug, Clone)]
+pub struct BatchEnv {
+    envs: Vec<MergeEnv>,
+    autoreset: Autoreset,
+    obs_dim: usize,
+    act_dim: usize,
+}
+
+impl BatchEnv {
+    pub fn new(n: usize, scenario: Scenario, filter: Option<FilterConfig>, cfg: EnvConfig, seed: u64, autoreset: Autoreset) -> Result<Self> {
+        if n == 0 {
+            return Err(Error::param("num_envs", 0, "num_envs >= 1"));
+        }
+        let first = MergeEnv::new(scenario, filter, cfg, seed)?;
+        let (obs_dim, act_dim) = (first.obs_dim(), first.action_dim());
+        let mut envs = Vec::with_capacity(n);
+        envs.push(first);
+        for i in 1..n {
+            let mut e = envs[0].clone();
+            let mut scratch = vec![0.0; obs_dim];
+            e.reset(Some(seed.wrapping_add(i as u64)), &mut scratch);
+            envs.push(e);
+        }
+        Ok(BatchEnv { envs, autoreset, obs_dim, act_dim })
+    }
+
+    pub fn len(&self) -> usize {
+        self.envs.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.envs.is_empty()
+    }
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+    pub fn action_dim(&self) -> usize {
+        self.act_dim
+    }
+    pub fn envs(&self) -> &[MergeEnv] {
+        &self.envs
+    }
+
+    fn check_len(&self, field: &str, len: usize, per_env: usize) -> Result<()> {
+        let want = self.envs.len() * per_env;
+        if len != want {
+            return Err(Error::shape(field, format!("{len} elements"), format!("{want} ({} × {per_env})", self.envs.len())));
+        }
+        Ok(())
+    }
+
+    /// Resets every env (env i with seed s + i when a seed is given) into `obs` (N × obs_dim).
+    pub fn reset(&mut self, seed: Option<u64>, obs: &mut [f32]) -> Result<()> {
+        self.check_len("obs", obs.len(), self.obs_dim)?;
+        let d = self.obs_dim;
+        self.envs.par_iter_mut().zip(obs.par_chunks_mut(d)).with_min_len(MIN_PER_TASK).enumerate().for_each(|(i, (e, o))| {
+            e.reset(seed.map(|s| s.wrapping_add(i as u64)), o);
+        });
+        Ok(())
+    }
+
+    /// Resets only the envs whose `mask` entry is true (Gymnasium's `reset(options={"reset_mask": …})`).
+    pub fn reset_masked(&mut self, seed: Option<u64>, mask: &[bool], obs: &mut [f32]) -> Result<()> {
+        self.check_len("reset_mask", mask.len(), 1)?;
+        self.check_len("obs", obs.len(), self.obs_dim)?;
+        let d = self.obs_dim;
+        for (i, (e, o)) in self.envs.iter_mut().zip(obs.chunks_mut(d)).enumerate() {
+            if mask[i] {
+                e.reset(seed.map(|s| s.wrapping_add(i as u64)), o);
+            }
+        }
+        Ok(())
+    }
+
+    /// Resets env i alone with its own seed (Gymnasium's per-env seed lists), into its obs row.
+    pub fn reset_env(&mut self, i: usize, seed: Option<u64>, obs: &mut [f32]) -> Result<()> {
+        self.check_len("obs", obs.len(), self.obs_dim)?;
+        let d = self.obs_dim;
+        match self.envs.get_mut(i) {
+            Some(e) => {
+                e.reset(seed, &mut obs[i * d..(i + 1) * d]);
+                Ok(())
+            }
+            None => Err(Error::param("index", i, format!("index < {}", self.envs.len()))),
+        }
+    }
+
+    /// Steps every env with its row of `actions` (N × action_dim, each in [-1, 1], clipped).
+    /// A non-finite action anywhere is an error and no env moves.
+    pub fn step(&mut self, actions: &[f64], out: BatchOut<'_>) -> Result<()> {
+        self.check_len("actions", actions.len(), self.act_dim)?;
+        if let Some(k) = actions.iter().position(|a| !a.is_finite()) {
+            return Err(Error::param(format!("actions[{}, {}]", k / self.act_dim, k % self.act_dim), actions[k], "a finite number"));
+        }
+        let n = self.envs.len();
+        for (f, len, per) in [
+            ("obs", out.obs.len(), self.obs_dim),
+            ("final_obs", out.final_obs.len(), self.obs_dim),
+            ("reward", out.reward.len(), 1),
+            ("terminated", out.terminated.len(), 1),
+            ("truncated", out.truncated.len(), 1),
+            ("reset_flag", out.reset_flag.len(), 1),
+            ("info", out.info.len(), 1),
+        ] {
+            self.check_len(f, len, per)?;
+        }
+        let (d, a, mode) = (self.obs_dim, self.act_dim, self.autoreset);
+        let threads = rayon::current_num_threads().max(1);
+        let chunk = n.div_ceil(threads * 4).max(MIN_PER_TASK);
+        let work = |(((((((envs, act), obs), fin), rew), term), trunc), (flag, info)): ChunkRefs<'_>| {
+            for (i, e) in envs.iter_mut().enumerate() {
+                let o = &mut obs[i * d..(i + 1) * d];
+                let row = step_one(e, &act[i * a..(i + 1) * a], o, &mut fin[i * d..(i + 1) * d], mode);
+                rew[i] = row.0.reward;
+                term[i] = row.0.terminated;
+                trunc[i] = row.0.truncated;
+                info[i] = row.0.info;
+                flag[i] = row.1;
+            }
+        };
+        if n <= chunk {
+            // Too few envs to be worth a thread hop: step them here.
+            let refs = ((((((( &mut self.envs[..], actions), &mut *out.obs), &mut *out.final_obs), &mut *out.reward), &mut *out.terminated), &mut *out.truncated), (&mut *out.reset_flag, &mut *out.info));
+            work(refs);
+            return Ok(());
+        }
+        self.envs
+            .par_chunks_mut(chunk)
+            .zip(actions.par_chunks(chunk * a))
+            .zip(out.obs.par_chunks_mut(chunk * d))
+            .zip(out.final_obs.par_chunks_mut(chunk * d))
+            .zip(out.reward.par_chunks_mut(chunk))
+            .zip(out.terminated.par_chunks_mut(chunk))
+            .zip(out.truncated.par_chunks_mut(chunk))
+            .zip(out.reset_flag.par_chunks_mut(chunk).zip(out.info.par_chunks_mut(chunk)))
+            .for_each(work);
+        Ok(())
+    }
+}
+
+type ChunkRefs<'a> = (
+    (((((( &'a mut [MergeEnv], &'a [f64]), &'a mut [f32]), &'a mut [f32]), &'a mut [f64]), &'a mut [bool]), &'a mut [bool]),
+    (&'a mut [bool], &'a mut [StepInfo]),
+);
+
+/// One env's step under an autoreset mode; returns the transition and the reset flag.
+fn step_one(e: &mut MergeEnv, action: &[f64], obs: &mut [f32], final_obs: &mut [f32], mode: Autoreset) -> (Transition, bool) {
+    match mode {
+        Autoreset::NextStep if e.done() => {
+            e.reset(None, obs);
+            (Transition::default(), true)
+        }
+        Autoreset::NextStep => (e.step_unchecked(action, obs), false),
+        Autoreset::SameStep => {
+            let tr = e.step_unchecked(action, obs);
+            if tr.terminated || tr.truncated {
+                final_obs.copy_from_slice(obs);
+                e.reset(None, obs);
+                (tr, true)
+            } else {
+                (tr, false)
+            }
+        }
+    }
+}
