@@ -140,7 +140,7 @@ pub struct FilterStep {
     pub alpha: f64,
     /// The exact smallest feasible α at this state (+∞ when none exists).
     pub alpha_min: f64,
-    /// The constraint set at `alpha` was non-empty.
+    /// The constraint set at `alpha` was non-empty (in `adaptive` mode also: α* < ∞).
     pub feasible: bool,
     /// `u` differs from ū clipped to the effective bounds.
     pub active: bool,
@@ -224,7 +224,10 @@ impl SafetyFilter {
             FilterMode::Adaptive => alpha_nom,
         };
         let set = qp::feasible_interval(&self.terms, alpha, lo, hi);
-        let feasible = set.is_nonempty();
+        // DESIGN.md: when no α works (α* = ∞, some h ≤ 0) adaptive mode flags the step
+        // infeasible and applies least violation, even if the set at ᾱ happens to be non-empty.
+        let no_alpha = self.cfg.mode == FilterMode::Adaptive && !alpha_min.is_finite();
+        let feasible = !no_alpha && set.is_nonempty();
         let u = if self.cfg.mode == FilterMode::None {
             clipped
         } else if feasible {

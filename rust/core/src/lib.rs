@@ -23,3 +23,4 @@ pub mod env;
 
 pub use batch::{Autoreset, BatchEnv, BatchOut};
 pub use env::{ActionMode, EnvConfig, MergeEnv, RewardConfig, StepInfo, Transition};
+pub mod render;

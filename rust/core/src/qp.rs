@@ -17,12 +17,15 @@ pub struct Interval {
     pub hi: f64,
     /// All constraints with A = 0 hold (they do not depend on a).
     pub zero_slope_ok: bool,
+    /// Rounding slack (in a) of the binding bounds: each is (αh − T)/A, which cancels near
+    /// α = α*, so its error scales with (|αh| + |T|)/|A|, not with the bound itself.
+    pub slack: f64,
 }
 
 impl Interval {
     /// Non-empty up to rounding.
     pub fn is_nonempty(&self) -> bool {
-        self.zero_slope_ok && self.lo <= self.hi + REL_TOL * (1.0 + self.lo.abs() + self.hi.abs())
+        self.zero_slope_ok && self.lo <= self.hi + REL_TOL * (1.0 + self.lo.abs() + self.hi.abs()) + self.slack
     }
     /// The point of the interval closest to `u` (the 1-D QP's solution); at a rounding-level
     /// empty interval, its midpoint.
@@ -35,20 +38,31 @@ impl Interval {
     }
 }
 
+/// Relative rounding bound of b = α·h − T against |α·h| + |T| (α* itself carries a few ulps).
+const CANCEL_TOL: f64 = 64.0 * f64::EPSILON;
+
 /// Intersects the box [lo, hi] with every constraint A·a ≤ α·h − T.
 pub fn feasible_interval(terms: &[PairTerm], alpha: f64, lo: f64, hi: f64) -> Interval {
     let (mut l, mut u, mut ok) = (lo, hi, true);
+    let (mut slack_l, mut slack_u) = (0.0, 0.0);
     for c in terms {
         let b = c.b(alpha);
+        let slack = || CANCEL_TOL * ((alpha * c.h).abs() + c.t.abs()) / c.a.abs();
         if c.a > 0.0 {
-            u = u.min(b / c.a);
+            let v = b / c.a;
+            if v < u {
+                (u, slack_u) = (v, slack());
+            }
         } else if c.a < 0.0 {
-            l = l.max(b / c.a);
+            let v = b / c.a;
+            if v > l {
+                (l, slack_l) = (v, slack());
+            }
         } else {
             ok &= b >= -REL_TOL * (1.0 + (alpha * c.h).abs() + c.t.abs());
         }
     }
-    Interval { lo: l, hi: u, zero_slope_ok: ok }
+    Interval { lo: l, hi: u, zero_slope_ok: ok, slack: slack_l + slack_u }
 }
 
 /// The exact smallest α ≥ 0 at which the constraint set is non-empty, or +∞ when none exists
@@ -158,14 +172,24 @@ pub fn solve_clarabel(p: &QpProblem) -> QpOutcome {
     // ½xᵀ(2I)x − 2x_nomᵀx has the same minimizer as ‖x − x_nom‖².
     let pm = CscMatrix::new(n, n, (0..=n).collect(), (0..n).collect(), vec![2.0; n]);
     let q: Vec<f64> = p.x_nom.iter().map(|x| -2.0 * x).collect();
+    // Rows of G implied by the box (max over the box of rᵀx ≤ g) can never be active and are
+    // dropped: far-away vehicles give such rows with g ≫ the box, and with them Clarabel 0.11
+    // can stall (MaxIterations) on trivial feasible problems.
+    let keep: Vec<usize> = (0..p.g_rows.len())
+        .filter(|&k| {
+            let r = &p.g_rows[k];
+            let worst: f64 = (0..n).map(|i| (r[i] * p.lo[i]).max(r[i] * p.hi[i])).sum();
+            !(worst <= p.g[k])
+        })
+        .collect();
     // Rows: G (m rows), then x ≤ hi (n rows), then −x ≤ −lo (n rows); all in the non-negative cone.
-    let m = p.g_rows.len();
+    let m = keep.len();
     let rows = m + 2 * n;
     let mut dense = vec![vec![0.0; n]; rows];
     let mut b = Vec::with_capacity(rows);
-    for (k, r) in p.g_rows.iter().enumerate() {
-        dense[k][..n].copy_from_slice(&r[..n]);
-        b.push(p.g[k]);
+    for (k, &j) in keep.iter().enumerate() {
+        dense[k][..n].copy_from_slice(&p.g_rows[j][..n]);
+        b.push(p.g[j]);
     }
     for i in 0..n {
         dense[m + i][i] = 1.0;
@@ -177,21 +201,31 @@ pub fn solve_clarabel(p: &QpProblem) -> QpOutcome {
     }
     let am = CscMatrix::from(&dense);
     let cones = [SupportedConeT::NonnegativeConeT(rows)];
-    let settings = DefaultSettingsBuilder::default()
-        .verbose(false)
-        .tol_gap_abs(1e-10)
-        .tol_gap_rel(1e-10)
-        .tol_feas(1e-10)
-        .build()
-        .expect("static Clarabel settings are valid");
-    let mut solver = match DefaultSolver::new(&pm, &q, &am, &b, &cones, settings) {
-        Ok(s) => s,
-        Err(e) => return QpOutcome::Failed(format!("{e:?}")),
-    };
-    solver.solve();
-    match solver.solution.status {
-        SolverStatus::Solved | SolverStatus::AlmostSolved => QpOutcome::Solved(solver.solution.x.clone()),
-        SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => QpOutcome::Infeasible,
-        s => QpOutcome::Failed(format!("{s:?}")),
+    // Equilibration on first; if the solver still stalls, once more without it (a known
+    // Clarabel failure mode on small QPs, oxfordcontrol/Clarabel.rs#217).
+    let mut outcome = QpOutcome::Failed(String::new());
+    for equilibrate in [true, false] {
+        let settings = DefaultSettingsBuilder::default()
+            .verbose(false)
+            .tol_gap_abs(1e-10)
+            .tol_gap_rel(1e-10)
+            .tol_feas(1e-10)
+            .equilibrate_enable(equilibrate)
+            .build()
+            .expect("static Clarabel settings are valid");
+        let mut solver = match DefaultSolver::new(&pm, &q, &am, &b, &cones, settings) {
+            Ok(s) => s,
+            Err(e) => return QpOutcome::Failed(format!("{e:?}")),
+        };
+        solver.solve();
+        outcome = match solver.solution.status {
+            SolverStatus::Solved | SolverStatus::AlmostSolved => QpOutcome::Solved(solver.solution.x.clone()),
+            SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => QpOutcome::Infeasible,
+            s => QpOutcome::Failed(format!("{s:?}")),
+        };
+        if !matches!(outcome, QpOutcome::Failed(_)) {
+            break;
+        }
     }
+    outcome
 }

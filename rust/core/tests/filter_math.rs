@@ -11,8 +11,12 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use safemerge_core::cbf::pair_term;
-use safemerge_core::qp::{self, alpha_min, feasible_interval, least_violation, solve_clarabel, QpOutcome, QpProblem};
-use safemerge_core::{Agent, ChanceMode, FilterConfig, FilterInput, FilterMode, Mat2, PairTerm, SafetyFilter, Vec2};
+use safemerge_core::qp::{
+    self, alpha_min, feasible_interval, least_violation, solve_clarabel, QpOutcome, QpProblem,
+};
+use safemerge_core::{
+    Agent, ChanceMode, FilterConfig, FilterInput, FilterMode, Mat2, PairTerm, SafetyFilter, Vec2,
+};
 use statrs::distribution::{ContinuousCDF, Normal};
 
 const DT: f64 = 0.1;
@@ -31,7 +35,10 @@ fn agent(px: f64, py: f64, vx: f64, vy: f64) -> Agent {
 #[track_caller]
 fn close(got: f64, want: f64, rel: f64, what: &str) {
     let tol = rel * (1.0 + want.abs());
-    assert!((got - want).abs() <= tol, "{what}: got {got}, want {want} (tol {tol})");
+    assert!(
+        (got - want).abs() <= tol,
+        "{what}: got {got}, want {want} (tol {tol})"
+    );
 }
 
 #[track_caller]
@@ -41,7 +48,12 @@ fn close_pair(got: (f64, f64), want: (f64, f64), what: &str) {
 }
 
 fn filter_with(mode: FilterMode, alpha: f64) -> SafetyFilter {
-    SafetyFilter::new(FilterConfig { mode, alpha, ..Default::default() }).unwrap()
+    SafetyFilter::new(FilterConfig {
+        mode,
+        alpha,
+        ..Default::default()
+    })
+    .unwrap()
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -68,7 +80,11 @@ fn pair_term_ego_behind() {
     close(p.h, 336.0, 1e-12, "h");
     close(p.dist, 20.0, 1e-12, "dist");
     close(p.b(1.5), 1.5 * 336.0 - 200.0, 1e-12, "b(1.5)");
-    close_pair(p.boundary_alphas(LO, HI), (180.0 / 336.0, 212.0 / 336.0), "behind");
+    close_pair(
+        p.boundary_alphas(LO, HI),
+        (180.0 / 336.0, 212.0 / 336.0),
+        "behind",
+    );
 }
 
 #[test]
@@ -84,7 +100,11 @@ fn pair_term_ego_ahead_with_other_acceleration() {
     close(p.a, -6.0, 1e-12, "A");
     close(p.t, 306.0, 1e-12, "T");
     close(p.h, 836.0, 1e-12, "h");
-    close_pair(p.boundary_alphas(LO, HI), (288.0 / 836.0, 336.0 / 836.0), "ahead");
+    close_pair(
+        p.boundary_alphas(LO, HI),
+        (288.0 / 836.0, 336.0 / 836.0),
+        "ahead",
+    );
     // The ego's own acceleration field must be ignored (it is the decision variable).
     let mut e2 = e;
     e2.acc = Vec2::new(-4.0, 2.0);
@@ -102,7 +122,11 @@ fn pair_term_abreast_has_zero_slope() {
     assert_eq!(p.a, 0.0, "A must be exactly zero abreast");
     close(p.t, -20.0, 1e-12, "T");
     close(p.h, 36.0, 1e-12, "h");
-    close_pair(p.boundary_alphas(LO, HI), (-20.0 / 36.0, -20.0 / 36.0), "abreast");
+    close_pair(
+        p.boundary_alphas(LO, HI),
+        (-20.0 / 36.0, -20.0 / 36.0),
+        "abreast",
+    );
     // A = 0 is a constraint 0 ≤ α·h − T, i.e. α ≥ T/h; here T < 0 so every α ≥ 0 works.
     assert!(feasible_interval(&[p], 0.0, LO, HI).is_nonempty());
     // With the other closing laterally (v_m,y = −1 ⇒ Δv = (0, 1)): T = −2·(−10·1) = 20,
@@ -132,7 +156,11 @@ fn pair_term_nonzero_noise_mean_and_oblique_direction() {
     close(p.a, 2.6, 1e-12, "A");
     close(p.t, 79.0, 1e-12, "T");
     close(p.h, 186.0, 1e-12, "h");
-    close_pair(p.boundary_alphas(LO, HI), (66.0 / 186.0, 86.8 / 186.0), "noise mean");
+    close_pair(
+        p.boundary_alphas(LO, HI),
+        (66.0 / 186.0, 86.8 / 186.0),
+        "noise mean",
+    );
 }
 
 /// Ego at the origin, Σ_e = [[1, 0.5], [0.5, 2]]; other at (−12, 9) (behind, to the left) at
@@ -162,14 +190,33 @@ fn pair_term_correlated_covariance_exact_and_paper() {
         close(p.h, 161.0, 1e-12, "h");
         close(p.dist, 15.0, 1e-12, "dist");
         close(p.t, t, 1e-12, &format!("T ({name})"));
-        close_pair(p.boundary_alphas(LO, HI), ((t - 7.2) / 161.0, (t + 12.0) / 161.0), name);
+        close_pair(
+            p.boundary_alphas(LO, HI),
+            ((t - 7.2) / 161.0, (t + 12.0) / 161.0),
+            name,
+        );
     }
     // The same through the filter: ChanceMode::Exact must use k = 2 and Paper k = 1.
     for (chance, k) in [(ChanceMode::Exact, 2.0), (ChanceMode::Paper, 1.0)] {
-        let mut f = SafetyFilter::new(FilterConfig { chance, ..Default::default() }).unwrap();
+        let mut f = SafetyFilter::new(FilterConfig {
+            chance,
+            ..Default::default()
+        })
+        .unwrap();
         let others = [m];
-        f.filter(&FilterInput { ego: &e, dir: Vec2::x(), others: &others, u_nominal: 0.0, alpha_nominal: None });
-        close(f.terms()[0].t, 48.0 + k * z * sq, 1e-12, &format!("filter T ({chance:?})"));
+        f.filter(&FilterInput {
+            ego: &e,
+            dir: Vec2::x(),
+            others: &others,
+            u_nominal: 0.0,
+            alpha_nominal: None,
+        });
+        close(
+            f.terms()[0].t,
+            48.0 + k * z * sq,
+            1e-12,
+            &format!("filter T ({chance:?})"),
+        );
         close(f.terms()[0].a, -2.4, 1e-12, "filter A");
     }
     assert_eq!(ChanceMode::Exact.factor(), 2.0);
@@ -232,12 +279,19 @@ fn monte_carlo_chance_constraint_coverage() {
     let eta = 0.99;
     // k = 2: at a tight state the mean of 2Δxᵀ(…) + αh is k·z·√q and its sd 2√q, so the
     // probability is Φ(k·z/2) = η for k = 2 and Φ(z/2) ≈ 0.8776 for the paper's k = 1.
-    let cases = [(2.0, eta, 11_u64), (1.0, Normal::standard().cdf(z99() / 2.0), 12)];
+    let cases = [
+        (2.0, eta, 11_u64),
+        (1.0, Normal::standard().cdf(z99() / 2.0), 12),
+    ];
     close(cases[1].1, 0.8776, 1e-3, "Φ(z/2)");
     for (k, want, seed) in cases {
         let got = coverage(k, n, seed);
         let sigma = (want * (1.0 - want) / n as f64).sqrt();
-        assert!((got - want).abs() <= 3.0 * sigma, "k = {k}: coverage {got}, want {want} ± {}", 3.0 * sigma);
+        assert!(
+            (got - want).abs() <= 3.0 * sigma,
+            "k = {k}: coverage {got}, want {want} ± {}",
+            3.0 * sigma
+        );
     }
 }
 
@@ -297,7 +351,11 @@ prop_compose! {
 
 /// Builds the terms; every other vehicle is at distance ≥ 8.5 > R, so h > 0.
 fn build_terms(s: &StateSpec) -> (Vec<PairTerm>, f64, f64) {
-    let dir = if s.axis_dir { Vec2::x() } else { Vec2::new(s.phi.cos(), s.phi.sin()) };
+    let dir = if s.axis_dir {
+        Vec2::x()
+    } else {
+        Vec2::new(s.phi.cos(), s.phi.sin())
+    };
     let mut e = agent(s.ego_pos.0, s.ego_pos.1, s.ego_vel.0, s.ego_vel.1);
     e.noise_cov = Mat2::new(0.1, 0.02, 0.02, 0.05);
     let terms = s
@@ -382,7 +440,10 @@ proptest! {
 /// Ego at the origin at 20 m/s along +x; one vehicle 10 m ahead at 10 m/s, one 10 m behind at
 /// 30 m/s (both closing at 10 m/s), no noise.
 fn squeeze() -> (Agent, [Agent; 2]) {
-    (agent(0.0, 0.0, 20.0, 0.0), [agent(10.0, 0.0, 10.0, 0.0), agent(-10.0, 0.0, 30.0, 0.0)])
+    (
+        agent(0.0, 0.0, 20.0, 0.0),
+        [agent(10.0, 0.0, 10.0, 0.0), agent(-10.0, 0.0, 30.0, 0.0)],
+    )
 }
 
 #[test]
@@ -393,12 +454,18 @@ fn per_vehicle_rule_fails_where_alpha_star_works() {
     // At α_p = 194/36: b = 194 − 200 = −6 for both: a ≤ −6/2 = −3 and a ≥ −6/−2 = 3: empty.
     // Together: (36α − 200)/2 ≥ (36α − 200)/(−2) ⟺ 36α ≥ 200: α* = 200/36, where a = 0.
     let (e, others) = squeeze();
-    let terms: Vec<PairTerm> = others.iter().map(|m| pair_term(&e, &Vec2::x(), m, DT, R, 2.0 * z99())).collect();
+    let terms: Vec<PairTerm> = others
+        .iter()
+        .map(|m| pair_term(&e, &Vec2::x(), m, DT, R, 2.0 * z99()))
+        .collect();
     close(terms[0].a, 2.0, 1e-12, "A₁");
     close(terms[1].a, -2.0, 1e-12, "A₂");
     close(terms[0].t, 200.0, 1e-12, "T₁");
     close(terms[1].t, 200.0, 1e-12, "T₂");
-    let per_vehicle = terms.iter().map(|t| t.boundary_alphas(LO, HI).0).fold(f64::NEG_INFINITY, f64::max);
+    let per_vehicle = terms
+        .iter()
+        .map(|t| t.boundary_alphas(LO, HI).0)
+        .fold(f64::NEG_INFINITY, f64::max);
     close(per_vehicle, 194.0 / 36.0, 1e-12, "per-vehicle α");
     let iv = feasible_interval(&terms, per_vehicle, LO, HI);
     assert!(!iv.is_nonempty(), "{iv:?}");
@@ -410,11 +477,20 @@ fn per_vehicle_rule_fails_where_alpha_star_works() {
     assert!(feasible_interval(&terms, a_star, LO, HI).is_nonempty());
 
     // Through the filter. The ego's speed 20 keeps the effective bounds at [−5, 3].
-    let inp = |u| FilterInput { ego: &e, dir: Vec2::x(), others: &others, u_nominal: u, alpha_nominal: None };
+    let inp = |u| FilterInput {
+        ego: &e,
+        dir: Vec2::x(),
+        others: &others,
+        u_nominal: u,
+        alpha_nominal: None,
+    };
     let mut fixed = filter_with(FilterMode::Fixed, per_vehicle);
     let s = fixed.filter(&inp(1.0));
     assert_eq!((s.lo, s.hi), (LO, HI));
-    assert!(!s.feasible, "fixed at the per-vehicle α must be infeasible: {s:?}");
+    assert!(
+        !s.feasible,
+        "fixed at the per-vehicle α must be infeasible: {s:?}"
+    );
     assert_eq!(s.alpha, per_vehicle);
     let mut adaptive = filter_with(FilterMode::Adaptive, 1.0);
     let s = adaptive.filter(&inp(1.0));
@@ -438,7 +514,12 @@ fn random_instance(rng: &mut ChaCha8Rng) -> (Vec<PairTerm>, f64, f64, f64, f64) 
         let phi: f64 = rng.random_range(-0.5..0.5);
         Vec2::new(phi.cos(), phi.sin())
     };
-    let e = agent(0.0, 0.0, rng.random_range(0.0..35.0), rng.random_range(-2.0..2.0));
+    let e = agent(
+        0.0,
+        0.0,
+        rng.random_range(0.0..35.0),
+        rng.random_range(-2.0..2.0),
+    );
     let n = rng.random_range(1..=6);
     let kz = 2.0 * z99();
     let terms: Vec<PairTerm> = (0..n)
@@ -450,8 +531,16 @@ fn random_instance(rng: &mut ChaCha8Rng) -> (Vec<PairTerm>, f64, f64, f64, f64) 
                 let th: f64 = rng.random_range(0.0..std::f64::consts::TAU);
                 r * Vec2::new(th.cos(), th.sin())
             };
-            let mut m = Agent::new(pos, Vec2::new(rng.random_range(-35.0..35.0), rng.random_range(-5.0..5.0)));
-            let l = Mat2::new(rng.random_range(0.0..1.5), 0.0, rng.random_range(-1.0..1.0), rng.random_range(0.0..1.5));
+            let mut m = Agent::new(
+                pos,
+                Vec2::new(rng.random_range(-35.0..35.0), rng.random_range(-5.0..5.0)),
+            );
+            let l = Mat2::new(
+                rng.random_range(0.0..1.5),
+                0.0,
+                rng.random_range(-1.0..1.0),
+                rng.random_range(0.0..1.5),
+            );
             m.noise_cov = l * l.transpose();
             m.noise_mean = Vec2::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
             pair_term(&e, &dir, &m, DT, R, kz)
@@ -461,7 +550,11 @@ fn random_instance(rng: &mut ChaCha8Rng) -> (Vec<PairTerm>, f64, f64, f64, f64) 
     let hi = lo + rng.random_range(0.0..15.0);
     let a_star = alpha_min(&terms, lo, hi);
     // Around α* so that about half of the instances are infeasible.
-    let alpha = if rng.random_bool(0.1) { rng.random_range(0.0..5.0) } else { a_star * rng.random_range(0.0..2.0) };
+    let alpha = if rng.random_bool(0.1) {
+        rng.random_range(0.0..5.0)
+    } else {
+        a_star * rng.random_range(0.0..2.0)
+    };
     let u_nom = rng.random_range(-10.0..10.0);
     (terms, alpha, lo, hi, u_nom)
 }
@@ -496,9 +589,15 @@ fn exact_1d_qp_matches_clarabel() {
             _ => panic!("instance {i}: exact {iv:?} (non-empty: {}), clarabel {out:?}, terms {terms:?}, α {alpha}", iv.is_nonempty()),
         }
     }
-    assert!((skipped as f64) < 0.05 * total as f64, "skipped {skipped} of {total}");
+    assert!(
+        (skipped as f64) < 0.05 * total as f64,
+        "skipped {skipped} of {total}"
+    );
     // The sample must exercise both verdicts.
-    assert!(feasible > total / 5 && infeasible > total / 5, "feasible {feasible}, infeasible {infeasible}");
+    assert!(
+        feasible > total / 5 && infeasible > total / 5,
+        "feasible {feasible}, infeasible {infeasible}"
+    );
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -507,14 +606,23 @@ fn exact_1d_qp_matches_clarabel() {
 
 fn adversarial_other(rng: &mut ChaCha8Rng, ego: &Agent) -> Agent {
     let pos = match rng.random_range(0..6) {
-        0 => ego.pos,                                             // Δx = 0
+        0 => ego.pos,                                               // Δx = 0
         1 => ego.pos + Vec2::new(rng.random_range(-7.9..7.9), 0.0), // h < 0
-        2 => ego.pos + Vec2::new(R, 0.0),                         // h = 0 exactly
+        2 => ego.pos + Vec2::new(R, 0.0),                           // h = 0 exactly
         3 => ego.pos + Vec2::new(0.0, rng.random_range(9.0..20.0)), // abreast
-        _ => ego.pos + Vec2::new(rng.random_range(-100.0..100.0), rng.random_range(-10.0..10.0)),
+        _ => {
+            ego.pos
+                + Vec2::new(
+                    rng.random_range(-100.0..100.0),
+                    rng.random_range(-10.0..10.0),
+                )
+        }
     };
     let vel = match rng.random_range(0..5) {
-        0 => Vec2::new(1e6 * if rng.random_bool(0.5) { 1.0 } else { -1.0 }, rng.random_range(-1e6..1e6)),
+        0 => Vec2::new(
+            1e6 * if rng.random_bool(0.5) { 1.0 } else { -1.0 },
+            rng.random_range(-1e6..1e6),
+        ),
         _ => Vec2::new(rng.random_range(-40.0..40.0), rng.random_range(-5.0..5.0)),
     };
     let mut m = Agent::new(pos, vel);
@@ -523,11 +631,20 @@ fn adversarial_other(rng: &mut ChaCha8Rng, ego: &Agent) -> Agent {
         1 => Mat2::identity() * 1e12,
         2 => Mat2::identity() * 1e300,
         _ => {
-            let l = Mat2::new(rng.random_range(0.0..2.0), 0.0, rng.random_range(-1.0..1.0), rng.random_range(0.0..2.0));
+            let l = Mat2::new(
+                rng.random_range(0.0..2.0),
+                0.0,
+                rng.random_range(-1.0..1.0),
+                rng.random_range(0.0..2.0),
+            );
             l * l.transpose()
         }
     };
-    m.noise_mean = if rng.random_bool(0.1) { Vec2::new(1e6, -1e6) } else { Vec2::new(rng.random_range(-1.0..1.0), 0.0) };
+    m.noise_mean = if rng.random_bool(0.1) {
+        Vec2::new(1e6, -1e6)
+    } else {
+        Vec2::new(rng.random_range(-1.0..1.0), 0.0)
+    };
     m.acc = Vec2::new(rng.random_range(-5.0..5.0), 0.0);
     m
 }
@@ -541,11 +658,15 @@ fn filter_output_finite_and_within_bounds() {
     for case in 0..5_000 {
         let speed = match rng.random_range(0..5) {
             0 => 1e6,
-            1 => rng.random_range(-30.0..0.0),  // below v_min = 0
-            2 => rng.random_range(40.0..80.0),  // above v_max = 40
+            1 => rng.random_range(-30.0..0.0), // below v_min = 0
+            2 => rng.random_range(40.0..80.0), // above v_max = 40
             _ => rng.random_range(0.0..40.0),
         };
-        let phi: f64 = if rng.random_bool(0.5) { 0.0 } else { rng.random_range(-0.5..0.5) };
+        let phi: f64 = if rng.random_bool(0.5) {
+            0.0
+        } else {
+            rng.random_range(-0.5..0.5)
+        };
         let dir = Vec2::new(phi.cos(), phi.sin());
         let mut ego = Agent::new(Vec2::new(rng.random_range(-50.0..50.0), 0.0), dir * speed);
         if rng.random_bool(0.3) {
@@ -558,15 +679,30 @@ fn filter_output_finite_and_within_bounds() {
             1 => -1e9,
             _ => rng.random_range(-10.0..10.0),
         };
-        let alpha_nominal = if rng.random_bool(0.3) { Some(rng.random_range(0.0..5.0)) } else { None };
-        let inp = FilterInput { ego: &ego, dir, others: &others, u_nominal, alpha_nominal };
+        let alpha_nominal = if rng.random_bool(0.3) {
+            Some(rng.random_range(0.0..5.0))
+        } else {
+            None
+        };
+        let inp = FilterInput {
+            ego: &ego,
+            dir,
+            others: &others,
+            u_nominal,
+            alpha_nominal,
+        };
         let alpha_bar = alpha_nominal.unwrap_or(base.alpha);
         for mode in FilterMode::ALL {
             let mut fresh = filter_with(mode, base.alpha);
             let s = fresh.filter(&inp);
-            let ctx = format!("case {case}, mode {mode:?}: {s:?}, ego {ego:?}, others {others:?}, ū {u_nominal}");
+            let ctx = format!(
+                "case {case}, mode {mode:?}: {s:?}, ego {ego:?}, others {others:?}, ū {u_nominal}"
+            );
             assert!(s.u.is_finite(), "{ctx}");
-            assert!(s.lo >= base.u_min && s.lo <= s.hi && s.hi <= base.u_max, "bounds {ctx}");
+            assert!(
+                s.lo >= base.u_min && s.lo <= s.hi && s.hi <= base.u_max,
+                "bounds {ctx}"
+            );
             assert!(s.u >= s.lo && s.u <= s.hi, "u out of bounds {ctx}");
             assert!(!s.alpha.is_nan() && !s.alpha_min.is_nan(), "{ctx}");
             assert_eq!(fresh.terms().len(), others.len());
@@ -584,7 +720,10 @@ fn filter_output_finite_and_within_bounds() {
             }
         }
         let s = paper_seq.filter(&inp);
-        assert!(s.u.is_finite() && s.u >= s.lo && s.u <= s.hi, "paper sequence, case {case}: {s:?}");
+        assert!(
+            s.u.is_finite() && s.u >= s.lo && s.u <= s.hi,
+            "paper sequence, case {case}: {s:?}"
+        );
     }
     assert!(inf_cases > 100, "too few infinite-α* cases: {inf_cases}");
 }
@@ -605,24 +744,51 @@ fn least_violation_is_the_minimax_point() {
     //   Equal at 1.8a = −1.2: a = −2/3 (value 2.6667), not the interval midpoint (2 − 4)/2 = −1.
     let e = agent(0.0, 0.0, 20.0, 0.0);
     let others = [agent(8.0, 6.0, 17.35, 0.0), agent(-20.0, 0.0, 28.6, 0.0)];
-    let terms: Vec<PairTerm> = others.iter().map(|m| pair_term(&e, &Vec2::x(), m, DT, R, 2.0 * z99())).collect();
+    let terms: Vec<PairTerm> = others
+        .iter()
+        .map(|m| pair_term(&e, &Vec2::x(), m, DT, R, 2.0 * z99()))
+        .collect();
     close(terms[0].a, 1.6, 1e-12, "A₁");
     close(terms[0].t, 42.4, 1e-12, "T₁");
     close(terms[1].a, -4.0, 1e-12, "A₂");
     close(terms[1].t, 344.0, 1e-12, "T₂");
     assert!(!feasible_interval(&terms, 1.0, LO, HI).is_nonempty());
     for u_nom in [-1e9, -5.0, 0.0, 2.5, 1e9] {
-        close(least_violation(&terms, 1.0, DT, LO, HI, u_nom), -2.0 / 3.0, 1e-9, "minimax point");
+        // least_violation keeps every point within 1e-9·(1 + max violation) of the minimum and
+        // then takes the one nearest ū: an error of ~(1e-9·3.7)/slope ≈ 4e-9 is by design.
+        close(
+            least_violation(&terms, 1.0, DT, LO, HI, u_nom),
+            -2.0 / 3.0,
+            1e-8,
+            "minimax point",
+        );
     }
     // On [0.5, 3] the crossing is outside; max(g₁, g₂) = g₁ is rising there: the left end.
-    close(least_violation(&terms, 1.0, DT, 0.5, HI, 1.0), 0.5, 1e-12, "left end");
+    // (Same 1e-9·(1 + g)/slope allowance as above: g(0.5) = 3.6, slope 0.8: 5.75e-9.)
+    close(
+        least_violation(&terms, 1.0, DT, 0.5, HI, 1.0),
+        0.5,
+        1e-8,
+        "left end",
+    );
     // On [−5, −1] it is g₂ that dominates (falling): the right end.
-    close(least_violation(&terms, 1.0, DT, LO, -1.0, -3.0), -1.0, 1e-12, "right end");
+    close(
+        least_violation(&terms, 1.0, DT, LO, -1.0, -3.0),
+        -1.0,
+        1e-8,
+        "right end",
+    );
     // Through the filter at α = 1 (fixed): infeasible, least violation applied.
     let mut f = filter_with(FilterMode::Fixed, 1.0);
-    let s = f.filter(&FilterInput { ego: &e, dir: Vec2::x(), others: &others, u_nominal: 1.0, alpha_nominal: None });
+    let s = f.filter(&FilterInput {
+        ego: &e,
+        dir: Vec2::x(),
+        others: &others,
+        u_nominal: 1.0,
+        alpha_nominal: None,
+    });
     assert!(!s.feasible);
-    close(s.u, -2.0 / 3.0, 1e-9, "filter least violation");
+    close(s.u, -2.0 / 3.0, 1e-8, "filter least violation");
     // No terms: ū clipped.
     assert_eq!(least_violation(&[], 1.0, DT, LO, HI, 7.0), HI);
 }
@@ -636,12 +802,24 @@ fn least_violation_with_a_flat_minimum_takes_the_point_nearest_u_nom() {
     // With the two vehicles above, max(g₁, g₂) ≤ 32 ⟺ 0.8a + 3.2 ≤ 32 and −a + 2 ≤ 32
     //   ⟺ a ∈ [−30, 36]: all of [−5, 3].
     let e = agent(0.0, 0.0, 20.0, 0.0);
-    let others = [agent(8.0, 6.0, 17.35, 0.0), agent(-20.0, 0.0, 28.6, 0.0), agent(0.0, 10.0, 20.0, -5.0)];
-    let terms: Vec<PairTerm> = others.iter().map(|m| pair_term(&e, &Vec2::x(), m, DT, R, 2.0 * z99())).collect();
+    let others = [
+        agent(8.0, 6.0, 17.35, 0.0),
+        agent(-20.0, 0.0, 28.6, 0.0),
+        agent(0.0, 10.0, 20.0, -5.0),
+    ];
+    let terms: Vec<PairTerm> = others
+        .iter()
+        .map(|m| pair_term(&e, &Vec2::x(), m, DT, R, 2.0 * z99()))
+        .collect();
     assert_eq!(terms[2].a, 0.0);
     close(terms[2].t, 100.0, 1e-12, "T₀");
     for (u_nom, want) in [(1.5, 1.5), (-7.0, LO), (9.0, HI)] {
-        close(least_violation(&terms, 1.0, DT, LO, HI, u_nom), want, 1e-9, "flat minimum");
+        close(
+            least_violation(&terms, 1.0, DT, LO, HI, u_nom),
+            want,
+            1e-9,
+            "flat minimum",
+        );
     }
 }
 
@@ -666,9 +844,24 @@ fn planar_alpha_star_closed_form_one_vehicle() {
     let mut noisy = agent(12.0, 5.0, 14.0, -1.0);
     noisy.noise_cov = Mat2::new(0.5, 0.2, 0.2, 0.4);
     let cases = [
-        (agent(12.0, 5.0, 14.0, -1.0), [2.4, 1.0], 154.0, 137.0 / 105.0),
-        (agent(-12.0, 5.0, 25.0, 1.0), [-2.4, 1.0], 110.0, 97.8 / 105.0),
-        (noisy, [2.4, 1.0], 154.0 + 2.0 * z99() * 106.0_f64.sqrt(), (137.0 + 2.0 * z99() * 106.0_f64.sqrt()) / 105.0),
+        (
+            agent(12.0, 5.0, 14.0, -1.0),
+            [2.4, 1.0],
+            154.0,
+            137.0 / 105.0,
+        ),
+        (
+            agent(-12.0, 5.0, 25.0, 1.0),
+            [-2.4, 1.0],
+            110.0,
+            97.8 / 105.0,
+        ),
+        (
+            noisy,
+            [2.4, 1.0],
+            154.0 + 2.0 * z99() * 106.0_f64.sqrt(),
+            (137.0 + 2.0 * z99() * 106.0_f64.sqrt()) / 105.0,
+        ),
     ];
     for (i, (m, a_row, t, want)) in cases.into_iter().enumerate() {
         let mut f = filter_with(FilterMode::Adaptive, 1.0);
@@ -677,16 +870,28 @@ fn planar_alpha_star_closed_form_one_vehicle() {
         let s = f.filter_planar(&e, &[m], u_nom, Some(0.0)).unwrap();
         close(f.terms()[0].t, t, 1e-12, &format!("case {i}: T"));
         close(f.terms()[0].h, 105.0, 1e-12, &format!("case {i}: h"));
-        assert!((s.alpha_min - want).abs() <= 1e-6 * want, "case {i}: α* {} vs closed form {want}", s.alpha_min);
+        assert!(
+            (s.alpha_min - want).abs() <= 1e-6 * want,
+            "case {i}: α* {} vs closed form {want}",
+            s.alpha_min
+        );
         assert!(s.feasible, "case {i}: {s:?}");
         assert_eq!(s.alpha, s.alpha_min);
         let b = s.alpha * 105.0 - t;
         let lhs = a_row[0] * s.u.x + a_row[1] * s.u.y;
         assert!(lhs <= b + 1e-6, "case {i}: A·u = {lhs} > b = {b}");
-        assert!(s.u.x >= LO && s.u.x <= HI && s.u.y >= LO && s.u.y <= HI, "case {i}: {:?}", s.u);
+        assert!(
+            s.u.x >= LO && s.u.x <= HI && s.u.y >= LO && s.u.y <= HI,
+            "case {i}: {:?}",
+            s.u
+        );
         // At α* the set is the single minimizing corner.
         let corner = Vec2::new(if a_row[0] > 0.0 { LO } else { HI }, LO);
-        assert!((s.u - corner).norm() <= 1e-3, "case {i}: u {:?} vs corner {corner:?}", s.u);
+        assert!(
+            (s.u - corner).norm() <= 1e-3,
+            "case {i}: u {:?} vs corner {corner:?}",
+            s.u
+        );
         // With a larger ᾱ the applied α is ᾱ and the constraint still holds.
         let s2 = f.filter_planar(&e, &[m], u_nom, Some(want + 1.0)).unwrap();
         assert_eq!(s2.alpha, want + 1.0);
@@ -699,62 +904,159 @@ fn planar_alpha_star_closed_form_one_vehicle() {
 #[test]
 fn qp_interval_project_and_tolerance() {
     // project clips into a proper interval, midpoint at an empty one.
-    let iv = qp::Interval { lo: -1.0, hi: 2.0, zero_slope_ok: true };
+    let iv = qp::Interval {
+        lo: -1.0,
+        hi: 2.0,
+        zero_slope_ok: true,
+        slack: 0.0,
+    };
     assert_eq!(iv.project(5.0), 2.0);
     assert_eq!(iv.project(-3.0), -1.0);
     assert_eq!(iv.project(0.5), 0.5);
-    let empty = qp::Interval { lo: 3.0, hi: -3.0, zero_slope_ok: true };
+    let empty = qp::Interval {
+        lo: 3.0,
+        hi: -3.0,
+        zero_slope_ok: true,
+        slack: 0.0,
+    };
     assert!(!empty.is_nonempty());
     assert_eq!(empty.project(1.0), 0.0);
-    assert!(!qp::Interval { lo: 0.0, hi: 1.0, zero_slope_ok: false }.is_nonempty());
-}
-
-fn solve_eq(p: &QpProblem, eq: bool) -> QpOutcome {
-    use clarabel::algebra::CscMatrix;
-    use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
-    let n = p.x_nom.len();
-    let pm = CscMatrix::new(n, n, (0..=n).collect(), (0..n).collect(), vec![2.0; n]);
-    let q: Vec<f64> = p.x_nom.iter().map(|x| -2.0 * x).collect();
-    let keep: Vec<usize> = (0..p.g_rows.len()).filter(|&k| { let r = &p.g_rows[k]; let mx: f64 = (0..n).map(|i| (r[i]*p.lo[i]).max(r[i]*p.hi[i])).sum(); !(mx <= p.g[k]) }).collect();
-    let m = keep.len();
-    let rows = m + 2 * n;
-    let mut dense = vec![vec![0.0; n]; rows];
-    let mut b = Vec::with_capacity(rows);
-    for (k, &kk) in keep.iter().enumerate() { dense[k][..n].copy_from_slice(&p.g_rows[kk][..n]); b.push(p.g[kk]); }
-    for i in 0..n { dense[m + i][i] = 1.0; b.push(p.hi[i]); }
-    for i in 0..n { dense[m + n + i][i] = -1.0; b.push(-p.lo[i]); }
-    let am = CscMatrix::from(&dense);
-    let cones = [SupportedConeT::NonnegativeConeT(rows)];
-    let settings = DefaultSettingsBuilder::default().verbose(false).tol_gap_abs(1e-10).tol_gap_rel(1e-10).tol_feas(1e-10).equilibrate_enable(eq).build().unwrap();
-    let mut solver = DefaultSolver::new(&pm, &q, &am, &b, &cones, settings).unwrap();
-    solver.solve();
-    match solver.solution.status {
-        SolverStatus::Solved | SolverStatus::AlmostSolved => QpOutcome::Solved(solver.solution.x.clone()),
-        SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => QpOutcome::Infeasible,
-        s => QpOutcome::Failed(format!("{s:?}")),
+    assert!(!qp::Interval {
+        lo: 0.0,
+        hi: 1.0,
+        zero_slope_ok: false,
+        slack: 0.0
     }
+    .is_nonempty());
 }
 
 #[test]
-fn scratch_stats() {
-    for eq in [true] {
-        let mut rng = ChaCha8Rng::seed_from_u64(77);
-        let (mut bad, mut failed, mut skipped, mut maxerr) = (0, 0, 0, 0.0f64);
-        let t0 = std::time::Instant::now();
-        for _ in 0..100000 {
-            let (terms, alpha, lo, hi, u_nom) = random_instance(&mut rng);
-            let iv = feasible_interval(&terms, alpha, lo, hi);
-            if (iv.hi - iv.lo).abs() < 1e-6 { skipped += 1; continue; }
-            let p = QpProblem { x_nom: vec![u_nom], lo: vec![lo], hi: vec![hi], g_rows: terms.iter().map(|t| vec![t.a]).collect(), g: terms.iter().map(|t| t.b(alpha)).collect() };
-            let mut out = solve_eq(&p, eq);
-            if let QpOutcome::Failed(ref st) = out { eprintln!("first fail {st}"); out = solve_eq(&p, !eq); if let QpOutcome::Failed(ref st2) = out { eprintln!("second fail {st2}"); } }
-            match (iv.is_nonempty(), out) {
-                (true, QpOutcome::Solved(x)) => maxerr = maxerr.max((x[0] - iv.project(u_nom)).abs()),
-                (false, QpOutcome::Infeasible) => {}
-                (_, QpOutcome::Failed(_)) => failed += 1,
-                (v, o) => { bad += 1; eprintln!("BAD {v} {o:?} {iv:?}"); }
-            }
+fn feasible_at_alpha_star_when_the_chance_term_is_large() {
+    // Regression (found by the robustness test): with Σ = 1e12·I the chance term is
+    // 2z·√(ΔxᵀSΔx) ≈ 4.65·1e6·‖Δx‖, so T ≈ 1e8 and b(α*) = α*·h − T cancels ~8 digits; the
+    // old tolerance (relative to the bounds on a, ~1e-8) called the set at α* empty.
+    // Ahead at (30, 2) and behind at (−25, −1), both with Σ = 1e12·I.
+    let e = agent(0.0, 0.0, 20.0, 0.0);
+    let mut others = [agent(30.0, 2.0, 15.0, 0.0), agent(-25.0, -1.0, 24.0, 0.0)];
+    for m in &mut others {
+        m.noise_cov = Mat2::identity() * 1e12;
+    }
+    let terms: Vec<PairTerm> = others
+        .iter()
+        .map(|m| pair_term(&e, &Vec2::x(), m, DT, R, 2.0 * z99()))
+        .collect();
+    assert!(terms[0].t > 1e8 && terms[1].t > 1e8);
+    let a = alpha_min(&terms, LO, HI);
+    assert!(a.is_finite() && a > 1e4);
+    assert!(feasible_interval(&terms, a, LO, HI).is_nonempty());
+    assert!(!feasible_interval(&terms, a * (1.0 - 1e-6), LO, HI).is_nonempty());
+    let mut f = filter_with(FilterMode::Adaptive, 1.0);
+    let s = f.filter(&FilterInput {
+        ego: &e,
+        dir: Vec2::x(),
+        others: &others,
+        u_nominal: 1.0,
+        alpha_nominal: None,
+    });
+    assert!(s.feasible && s.alpha == a, "{s:?}");
+}
+
+#[test]
+fn adaptive_flags_infeasible_when_no_alpha_exists() {
+    // Other at (5, 0), 5 m < R = 8 (h = 25 − 64 = −39), moving away at 30 m/s relative:
+    // Δx = (−5, 0), Δv = (−30, 0): T = −2·(−5)(−30) = −300, A = −0.2·(−5) = 1, and at ᾱ = 1
+    // b = −39 + 300 = 261: the set at ᾱ is all of [−5, 3], but α* = ∞ (h < 0): DESIGN.md
+    // asks for least violation and an infeasible flag. Least violation with one rising line
+    // g(a) = (a − 261)/1 (w = 2·0.1·5 = 1) is minimized at the left end, −5.
+    let e = agent(0.0, 0.0, 0.0, 0.0);
+    let others = [agent(5.0, 0.0, 30.0, 0.0)];
+    let mut f = filter_with(FilterMode::Adaptive, 1.0);
+    let s = f.filter(&FilterInput {
+        ego: &e,
+        dir: Vec2::x(),
+        others: &others,
+        u_nominal: 1.0,
+        alpha_nominal: None,
+    });
+    // The ego at rest: lo = max(−5, (0 − 0)/0.1) = 0, hi = min(3, 40/0.1) = 3.
+    assert_eq!((s.lo, s.hi), (0.0, HI));
+    assert_eq!(s.alpha_min, f64::INFINITY);
+    assert!(!s.feasible, "{s:?}");
+    assert_eq!(s.alpha, 1.0);
+    // least_violation keeps all points within 1e-9·(1 + |g_min|) = 1e-9·262 of the minimum
+    // g(0) = −261 and takes the one nearest ū = 1: 2.6e-7 above the end by design.
+    assert!(
+        s.u >= 0.0 && s.u <= 3e-7,
+        "least violation at the left end of [0, 3]: {s:?}"
+    );
+    // Fixed mode reports the set at ᾱ, which is non-empty: ū = 1 is kept.
+    let mut f = filter_with(FilterMode::Fixed, 1.0);
+    let s = f.filter(&FilterInput {
+        ego: &e,
+        dir: Vec2::x(),
+        others: &others,
+        u_nominal: 1.0,
+        alpha_nominal: None,
+    });
+    assert!(s.feasible && s.u == 1.0, "{s:?}");
+}
+
+#[test]
+fn clarabel_regression_far_vehicle_rows() {
+    // Regression (found by the differential test, instance 3804 of seed 5): three constraints
+    // that are all slack on the box (b/A = 275.5, −7230, 393.2 against [−0.846, 13.49]); Clarabel
+    // 0.11 with equilibration stopped at MaxIterations with x = 13.338. The answer is ū.
+    let terms = [
+        PairTerm {
+            a: 2.372267315760508,
+            t: -71.12387693147701,
+            h: 243.22303895068404,
+            dist: 17.527779064978084,
+        },
+        PairTerm {
+            a: -0.8686851695406026,
+            t: 83.09619893670623,
+            h: 2657.5271818512833,
+            dist: 52.16825837471751,
+        },
+        PairTerm {
+            a: 9.419221429660608,
+            t: 4971.477156312123,
+            h: 3622.8214589986133,
+            dist: 60.71920173222482,
+        },
+    ];
+    let (alpha, lo, hi, u_nom) = (
+        2.3945875182409297,
+        -0.8462566350812608,
+        13.486823308356579,
+        6.386742204570485,
+    );
+    let p = QpProblem {
+        x_nom: vec![u_nom],
+        lo: vec![lo],
+        hi: vec![hi],
+        g_rows: terms.iter().map(|t| vec![t.a]).collect(),
+        g: terms.iter().map(|t| t.b(alpha)).collect(),
+    };
+    match solve_clarabel(&p) {
+        QpOutcome::Solved(x) => close(x[0], u_nom, 1e-7, "clarabel"),
+        o => panic!("{o:?}"),
+    }
+    // A planar instance with one binding row and one far, slack row.
+    let p = QpProblem {
+        x_nom: vec![2.0, 1.0],
+        lo: vec![LO; 2],
+        hi: vec![HI; 2],
+        g_rows: vec![vec![1.0, 1.0], vec![0.5, -0.3]],
+        g: vec![1.0, 5000.0],
+    };
+    // Projection of (2, 1) onto x + y ≤ 1: (2, 1) − ((3 − 1)/2)·(1, 1) = (1, 0).
+    match solve_clarabel(&p) {
+        QpOutcome::Solved(x) => {
+            close(x[0], 1.0, 1e-7, "x");
+            close(x[1], 0.0, 1e-7, "y");
         }
-        eprintln!("eq {eq}: bad {bad} failed {failed} skipped {skipped} maxerr {maxerr:e} in {:?}", t0.elapsed());
+        o => panic!("{o:?}"),
     }
 }

@@ -487,6 +487,12 @@ impl PyMergeEnv {
         Ok((PyArray1::from_slice(py, &self.obs), tr.reward, tr.terminated, tr.truncated, info_dict(py, &tr.info)?))
     }
 
+    /// A top-down RGB picture of the current state, shape (H, W, 3), uint8.
+    fn render<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, numpy::PyArray3<u8>>> {
+        let img = core::render::render(self.inner.sim());
+        PyArray1::from_vec(py, img).reshape([core::render::HEIGHT as usize, core::render::WIDTH as usize, 3])
+    }
+
     /// The current state as a simulator record dict (positions, distances, …).
     fn state<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         record_dict(py, self.inner.sim(), self.inner.sim().last())

@@ -1,0 +1,149 @@
+"""`safemerge bench`: throughput of the filter, the env and the vector env, with peers when installed.
+
+Each measurement runs for about `--seconds` and is repeated `--repeats` times; the median is printed.
+"""
+
+from __future__ import annotations
+
+import platform
+import statistics
+import time
+
+import numpy as np
+
+
+def _rate(fn, units_per_call: int, seconds: float, repeats: int) -> float:
+    """Median units per second of `fn` over `repeats` runs of about `seconds` each."""
+    fn()  # warm up
+    rates = []
+    for _ in range(repeats):
+        calls, t0 = 0, time.perf_counter()
+        while True:
+            fn()
+            calls += 1
+            dt = time.perf_counter() - t0
+            if dt >= seconds:
+                break
+        rates.append(calls * units_per_call / dt)
+    return statistics.median(rates)
+
+
+def bench_filter(seconds: float, repeats: int) -> float:
+    import safemerge as sm
+
+    flt = sm.SafetyFilter()
+    ego_pos, ego_vel, ego_dir = np.array([0.0, 0.0]), np.array([20.0, 0.0]), np.array([1.0, 0.0])
+    others_pos = np.array([[25.0, -3.0], [-30.0, -5.0], [60.0, 0.0]])
+    others_vel = np.array([[18.0, 2.0], [22.0, 1.0], [20.0, 0.0]])
+    return _rate(lambda: flt.filter(ego_pos, ego_vel, ego_dir, others_pos, others_vel, 1.0), 1, seconds, repeats)
+
+
+def bench_env(seconds: float, repeats: int, env_id: str = "SafeMerge-v0", **kwargs) -> float:
+    import gymnasium as gym
+
+    env = gym.make(env_id, **kwargs)
+    env.reset(seed=0)
+    action = np.zeros(env.action_space.shape, dtype=np.float32)
+
+    def run():
+        for _ in range(100):
+            _, _, term, trunc, _ = env.step(action)
+            if term or trunc:
+                env.reset()
+
+    return _rate(run, 100, seconds, repeats)
+
+
+def bench_vector(n: int, filter: str, seconds: float, repeats: int) -> float:
+    import safemerge as sm
+
+    env = sm.BatchEnv(n, "random", {"mode": filter}, None, 0, "next_step")
+    env.reset(0)
+    actions = np.zeros((n, 1))
+    return _rate(lambda: env.step(actions), n, seconds, repeats)
+
+
+def bench_cartpole(seconds: float, repeats: int) -> tuple[float, float]:
+    import gymnasium as gym
+
+    env = gym.make("CartPole-v1")
+    env.reset(seed=0)
+
+    def run():
+        for _ in range(100):
+            _, _, term, trunc, _ = env.step(0 if np.random.random() < 0.5 else 1)
+            if term or trunc:
+                env.reset()
+
+    single = _rate(run, 100, seconds, repeats)
+    venv = gym.make_vec("CartPole-v1", num_envs=4096, vectorization_mode="vector_entry_point")
+    venv.reset(seed=0)
+    acts = np.zeros(4096, dtype=np.int64)
+    vec = _rate(lambda: venv.step(acts), 4096, seconds, repeats)
+    return single, vec
+
+
+def bench_highway(seconds: float, repeats: int) -> float | None:
+    try:
+        import gymnasium as gym
+        import highway_env  # noqa: F401
+    except ImportError:
+        return None
+    env = gym.make("merge-v0", config={"action": {"type": "ContinuousAction", "longitudinal": True, "lateral": False}})
+    env.reset(seed=0)
+
+    def run():
+        _, _, term, trunc, _ = env.step(np.zeros(env.action_space.shape, dtype=np.float32))
+        if term or trunc:
+            env.reset()
+
+    return _rate(run, 1, seconds, repeats)
+
+
+def bench_cvxpy(seconds: float, repeats: int) -> float | None:
+    try:
+        import cvxpy as cp
+    except ImportError:
+        return None
+    # The same 1-D CBF-QP as bench_filter: minimize (a - u_bar)^2 s.t. bounds and A_m a <= b_m.
+    a = cp.Variable()
+    A = cp.Parameter(3)
+    b = cp.Parameter(3)
+    prob = cp.Problem(cp.Minimize(cp.square(a - 1.0)), [A * a <= b, a >= -5.0, a <= 3.0])
+    A.value = np.array([-5.0, 6.0, -12.0])
+    b.value = np.array([30.0, 40.0, 200.0])
+    return _rate(lambda: prob.solve(), 1, seconds, repeats)
+
+
+def main(args) -> int:
+    s, r = args.seconds, args.repeats
+    print(f"machine: {platform.processor() or platform.machine()}, python {platform.python_version()}; median of {r} runs of {s:.1f} s")
+    rows = []
+    f = bench_filter(s, r)
+    rows.append(("filter calls/s (Python API, M=3)", f))
+    e = bench_env(s, r)
+    rows.append(("SafeMerge-v0 single env steps/s (gymnasium.make)", e))
+    for filt in ("adaptive", "none"):
+        for n in (1, 64, 1024, 4096):
+            rows.append((f"vector env steps/s, N={n}, filter={filt}", bench_vector(n, filt, s, r)))
+    cp_single, cp_vec = bench_cartpole(s, r)
+    rows.append(("CartPole-v1 single env steps/s (peer)", cp_single))
+    rows.append(("CartPoleVectorEnv N=4096 steps/s (peer)", cp_vec))
+    hw = bench_highway(s, r)
+    cvx = bench_cvxpy(s, r)
+    for label, value in rows:
+        print(f"{label:<55} {value:>14,.0f}")
+    print(f"{'ratio SafeMerge single / CartPole single':<55} {e / cp_single:>14.2f}")
+    vec4096 = dict(rows)["vector env steps/s, N=4096, filter=adaptive"]
+    print(f"{'ratio SafeMerge vector / CartPole vector (N=4096)':<55} {vec4096 / cp_vec:>14.2f}")
+    if hw is not None:
+        print(f"{'highway-env merge-v0 steps/s (peer, 1 s simulated)':<55} {hw:>14,.1f}")
+        print(f"{'ratio per simulated second, SafeMerge single / highway':<55} {e * 0.1 / hw:>14.1f}")
+    else:
+        print("highway-env not installed (pip install '.[bench]'): peer skipped")
+    if cvx is not None:
+        print(f"{'cvxpy CBF-QP solves/s (peer)':<55} {cvx:>14,.0f}")
+        print(f"{'ratio safemerge filter / cvxpy':<55} {f / cvx:>14.1f}")
+    else:
+        print("cvxpy not installed (pip install '.[bench]'): peer skipped")
+    return 0

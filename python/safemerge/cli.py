@@ -1,0 +1,70 @@
+"""The `safemerge` command: demo, render, bench, experiment."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def _demo(args) -> int:
+    import numpy as np
+
+    import safemerge as sm
+
+    print(f"scenario {args.scenario!r}, nominal acceleration from the scenario, filter modes side by side\n")
+    print(f"{'mode':<9} {'min dist [m]':>12} {'collision':>9} {'active steps':>12} {'infeasible':>10} {'max alpha':>9} {'alpha*dt>1':>10}")
+    for mode in ("none", "fixed", "paper", "adaptive"):
+        sim = sm.Simulator(args.scenario, sm.SafetyFilter(**{**sm.load_scenario(args.scenario)["filter"], "mode": mode}), seed=args.seed)
+        tr = sim.rollout(None, args.steps)
+        print(
+            f"{mode:<9} {np.min(tr['distances']):>12.2f} {str(bool(tr['collision'].any())):>9} "
+            f"{int(tr['active'].sum()):>12} {int((~tr['feasible']).sum()):>10} {np.nanmax(tr['alpha']):>9.2f} "
+            f"{int(tr['alpha_dt_exceeds'].sum()):>10}"
+        )
+    return 0
+
+
+def _render(args) -> int:
+    from .render import write_gif
+
+    path = write_gif(args.out, env_id=args.env, filter=args.filter, policy=args.policy, seed=args.seed, max_steps=args.steps)
+    print(f"wrote {path}")
+    return 0
+
+
+def _bench(args) -> int:
+    from .bench import main as bench_main
+
+    return bench_main(args)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="safemerge", description=__doc__)
+    sub = p.add_subparsers(dest="cmd", required=True)
+
+    d = sub.add_parser("demo", help="roll out a scenario under every filter mode and print the filter at work")
+    d.add_argument("--scenario", default="default")
+    d.add_argument("--steps", type=int, default=300)
+    d.add_argument("--seed", type=int, default=0)
+    d.set_defaults(func=_demo)
+
+    r = sub.add_parser("render", help="write a GIF of one episode")
+    r.add_argument("--env", default="SafeMerge-v0")
+    r.add_argument("--filter", default="adaptive", choices=["adaptive", "paper", "fixed", "none"])
+    r.add_argument("--policy", default="random", help="random, constant, or a path to a trained SB3 model")
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--steps", type=int, default=300)
+    r.add_argument("--out", default="episode.gif")
+    r.set_defaults(func=_render)
+
+    b = sub.add_parser("bench", help="steps per second of the filter, the env and the vector env")
+    b.add_argument("--seconds", type=float, default=1.0, help="time budget per measurement")
+    b.add_argument("--repeats", type=int, default=5)
+    b.set_defaults(func=_bench)
+
+    args = p.parse_args(argv)
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

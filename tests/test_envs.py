@@ -1,0 +1,204 @@
+"""Gymnasium and SB3 envs: API checkers, seeding, single/vector equivalence, safety, rendering."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.error import ResetNeeded
+from gymnasium.utils.env_checker import check_env
+
+import safemerge as sm
+from safemerge.envs import SafeMergeVectorEnv
+
+
+@pytest.mark.parametrize("env_id", list(sm.ENV_IDS))
+def test_gymnasium_check_env(env_id):
+    env = gym.make(env_id)
+    check_env(env.unwrapped, skip_render_check=True)
+    assert env.spec.max_episode_steps == sm.load_scenario(sm.ENV_IDS[env_id])["steps"]
+
+
+@pytest.mark.parametrize("env_id", list(sm.ENV_IDS))
+def test_sb3_check_env(env_id):
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    sb3_check_env(gym.make(env_id).unwrapped, warn=False)
+
+
+def _episode(env, seed, n_steps=120, action_seed=0):
+    rng = np.random.default_rng(action_seed)
+    obs, _ = env.reset(seed=seed)
+    out = [obs]
+    for _ in range(n_steps):
+        obs, r, term, trunc, info = env.step(rng.uniform(-1, 1, env.action_space.shape).astype(np.float32))
+        out.append(np.concatenate([obs, [r, term, trunc, info["u_safe"], info["alpha"]]]))
+        if term or trunc:
+            break
+    return out
+
+
+def test_reset_seed_is_bit_reproducible():
+    env = gym.make("SafeMerge-v0")
+    a, b = _episode(env, 11), _episode(env, 11)
+    assert len(a) == len(b)
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x, y)
+    c = _episode(env, 12)
+    assert not all(np.array_equal(x, y) for x, y in zip(a, c))
+
+
+@pytest.mark.parametrize("action", ["accel", "accel_alpha"])
+def test_vector_env_matches_single_envs(action):
+    n, seed, steps = 4, 100, 400
+    venv = gym.make_vec("SafeMerge-v0", num_envs=n, vectorization_mode="vector_entry_point", action=action)
+    assert isinstance(venv.unwrapped, SafeMergeVectorEnv)
+    assert venv.metadata["autoreset_mode"] == gym.vector.AutoresetMode.NEXT_STEP
+    singles = [gym.make("SafeMerge-v0", action=action) for _ in range(n)]
+    vobs, _ = venv.reset(seed=seed)
+    sobs = [e.reset(seed=seed + i)[0] for i, e in enumerate(singles)]
+    np.testing.assert_array_equal(vobs, np.stack(sobs))
+    rng = np.random.default_rng(0)
+    needs_reset = [False] * n
+    episodes_ended = 0
+    for _ in range(steps):
+        act = rng.uniform(-1, 1, (n, venv.unwrapped.single_action_space.shape[0])).astype(np.float32)
+        vobs, vrew, vterm, vtrunc, vinfo = venv.step(act)
+        for i, e in enumerate(singles):
+            if needs_reset[i]:  # NEXT_STEP autoreset: this step resets env i
+                o, _ = e.reset()
+                np.testing.assert_array_equal(vobs[i], o)
+                assert vrew[i] == 0 and not vterm[i] and not vtrunc[i] and not vinfo["_u_safe"][i]
+                needs_reset[i] = False
+                continue
+            o, r, te, tr, info = e.step(act[i])
+            np.testing.assert_array_equal(vobs[i], o)
+            assert vrew[i] == r and vterm[i] == te and vtrunc[i] == tr
+            assert vinfo["u_safe"][i] == info["u_safe"] and vinfo["alpha"][i] == info["alpha"]
+            if te or tr:
+                needs_reset[i] = True
+                episodes_ended += 1
+    assert episodes_ended >= n  # the comparison crossed autoresets
+
+
+def test_observations_stay_in_space():
+    venv = SafeMergeVectorEnv(64)
+    obs, _ = venv.reset(seed=0)
+    rng = np.random.default_rng(1)
+    for _ in range(400):
+        assert venv.observation_space.contains(obs)
+        obs, *_ = venv.step(rng.uniform(-1, 1, (64, 1)))
+
+
+def _first_episode_collisions(filter_mode, n, seed=0):
+    env = sm.BatchEnv(n, "random", {"mode": filter_mode}, None, seed, "same_step")
+    env.reset(seed)
+    rng = np.random.default_rng(seed)
+    ended = np.zeros(n, bool)
+    collided = np.zeros(n, bool)
+    while not ended.all():
+        _, _, term, trunc, _, _, info = env.step(rng.uniform(-1, 1, (n, 1)))
+        collided |= info["collision"] & ~ended
+        ended |= term | trunc
+    return collided.sum()
+
+
+def test_random_policy_is_safe_with_adaptive_filter_and_collides_without():
+    n = 2000
+    assert _first_episode_collisions("adaptive", n) == 0
+    assert _first_episode_collisions("none", n) > 0.2 * n
+
+
+def test_sb3_vec_env_contract():
+    from safemerge.sb3 import make_vec_env
+
+    venv = make_vec_env(8, seed=5, filter="adaptive")
+    obs = venv.reset()
+    assert obs.shape == (8, venv.observation_space.shape[0])
+    seen_end = False
+    rng = np.random.default_rng(0)
+    for _ in range(400):
+        obs, rew, dones, infos = venv.step(rng.uniform(-1, 1, (8, 1)))
+        assert rew.dtype == np.float32 and len(infos) == 8
+        for i in np.flatnonzero(dones):
+            seen_end = True
+            assert infos[i]["terminal_observation"].shape == obs[i].shape
+            assert "TimeLimit.truncated" in infos[i]
+    assert seen_end
+    # Seeding: env i of the SB3 batch is the single env seeded with seed + i.
+    venv.seed(42)
+    obs = venv.reset()
+    single = gym.make("SafeMerge-v0")
+    np.testing.assert_array_equal(obs[3], single.reset(seed=45)[0])
+
+
+def test_render_rgb_array():
+    env = gym.make("SafeMerge-v0", render_mode="rgb_array")
+    env.reset(seed=0)
+    env.step(env.action_space.sample())
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    assert len(np.unique(frame.reshape(-1, 3), axis=0)) > 3  # road, grass, vehicles
+
+
+def test_nan_action_raises_and_leaves_env_unchanged():
+    env = gym.make("SafeMerge-v0").unwrapped
+    env.reset(seed=3)
+    before = env.state()
+    with pytest.raises(ValueError, match="action"):
+        env.step(np.array([np.nan], dtype=np.float32))
+    with pytest.raises(ValueError, match="action"):
+        env.step(np.array([np.inf], dtype=np.float32))
+    after = env.state()
+    np.testing.assert_array_equal(before["positions"], after["positions"])
+    # A finite out-of-range action is clipped, identical to the bound.
+    a = gym.make("SafeMerge-v0")
+    b = gym.make("SafeMerge-v0")
+    a.reset(seed=1)
+    b.reset(seed=1)
+    oa = a.step(np.array([7.0], dtype=np.float32))
+    ob = b.step(np.array([1.0], dtype=np.float32))
+    np.testing.assert_array_equal(oa[0], ob[0])
+    assert oa[4]["u_nominal"] == 3.0
+
+
+def test_vector_nan_action_raises_and_leaves_envs():
+    venv = SafeMergeVectorEnv(4)
+    venv.reset(seed=0)
+    bad = np.zeros((4, 1))
+    bad[2, 0] = np.nan
+    with pytest.raises(ValueError, match=r"actions\[2, 0\]"):
+        venv.step(bad)
+    ref = SafeMergeVectorEnv(4)
+    ref.reset(seed=0)
+    np.testing.assert_array_equal(venv.step(np.zeros((4, 1)))[0], ref.step(np.zeros((4, 1)))[0])
+
+
+def test_step_before_reset_raises_gymnasium_error():
+    with pytest.raises(ResetNeeded):
+        gym.make("SafeMerge-v0").step(np.zeros(1, dtype=np.float32))
+    with pytest.raises(ResetNeeded):
+        SafeMergeVectorEnv(2).step(np.zeros((2, 1)))
+
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        ({"filter": "magic"}, "mode"),
+        ({"eta": 2.0}, "eta"),
+        ({"action": "steer"}, "action"),
+        ({"render_mode": "ascii"}, "render_mode"),
+        ({"reward": {"w_bogus": 1.0}}, "reward"),
+        ({"scenario": "nowhere"}, "scenario"),
+    ],
+)
+def test_bad_make_kwargs(kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        gym.make("SafeMerge-v0", **kwargs)
+
+
+def test_info_keys():
+    env = gym.make("SafeMerge-v0")
+    env.reset(seed=0)
+    *_, info = env.step(env.action_space.sample())
+    for key in ("u_nominal", "u_safe", "alpha", "alpha_min", "filter_active", "feasible", "min_distance", "cost", "collision", "success"):
+        assert key in info
+    assert info["cost"] in (0.0, 1.0)

@@ -1,0 +1,143 @@
+"""The SafetyFilter's Python API: hand-derived values, shapes, bounds and bad input."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+from statistics import NormalDist
+
+import safemerge as sm
+
+
+def test_hand_derived_terms_ego_behind_faster():
+    # Δx = (-15, 0), Δv = (5, 0), no noise: A = -2·0.1·(-15) = 3, T = -2·(-15)·5 = 150,
+    # h = 225 - 64 = 161, b(1) = 11; α_feasible = (U_min·A + T)/h = 135/161, α_active = 159/161.
+    flt = sm.SafetyFilter(mode="fixed", alpha=1.0)
+    res = flt.filter([0, 0], [20, 0], [1, 0], [[15, 0]], [[15, 0]], 2.0)
+    assert res.a == pytest.approx([3.0])
+    assert res.b == pytest.approx([11.0])
+    assert res.h == pytest.approx([161.0])
+    assert res.alpha_feasible == pytest.approx([135 / 161])
+    assert res.alpha_active == pytest.approx([159 / 161])
+    assert res.u == pytest.approx(2.0) and not res.active and res.feasible
+    # ū = 3 = U_max exceeds b/A = 11/3? No (3 < 3.67): still inactive; at α = 0.5, b = -69.5 -> u <= -23 infeasible.
+    flt2 = sm.SafetyFilter(mode="fixed", alpha=0.5)
+    res2 = flt2.filter([0, 0], [20, 0], [1, 0], [[15, 0]], [[15, 0]], 2.0)
+    assert not res2.feasible
+    assert -5.0 <= res2.u <= 3.0
+
+
+def test_exact_and_paper_chance_factor_with_noise():
+    # Δx = (0, 10) ⟂ dir: A = 0. S = 2·I·0.25 -> ΔxᵀSΔx = 50, z = Φ⁻¹(0.99).
+    z = NormalDist().inv_cdf(0.99)
+    cov = [[[0.25, 0.0], [0.0, 0.25]]]
+    for chance, k in (("exact", 2.0), ("paper", 1.0)):
+        flt = sm.SafetyFilter(chance=chance, mode="fixed")
+        res = flt.filter([0, 10], [20, 0], [1, 0], [[0, 0]], [[20, 0]], 0.0,
+                         ego_noise_cov=[[0.25, 0], [0, 0.25]], others_noise_cov=cov)
+        t = k * z * math.sqrt(50.0)
+        assert res.a == pytest.approx([0.0])
+        assert res.b == pytest.approx([1.0 * 36.0 - t])
+        assert res.alpha_feasible == pytest.approx([t / 36.0])
+
+
+def test_others_acc_enters_as_relative_velocity():
+    # u_m = (2, 0) for the vehicle ahead is Δv − u_m·Δt: Δv = 5 − 0.2 = 4.8, T = 2·15·4.8 = 144.
+    flt = sm.SafetyFilter(mode="fixed")
+    res = flt.filter([0, 0], [20, 0], [1, 0], [[15, 0]], [[15, 0]], 0.0, others_acc=[[2.0, 0.0]])
+    assert res.b == pytest.approx([161.0 - 144.0])
+
+
+def test_no_other_vehicles():
+    flt = sm.SafetyFilter()
+    res = flt.filter([0, 0], [20, 0], [1, 0], np.zeros((0, 2)), np.zeros((0, 2)), 9.0)
+    assert res.u == 3.0 and res.alpha_min == 0.0 and res.feasible and res.a.shape == (0,)
+    res = flt.filter([0, 0], [20, 0], [1, 0], [], [], -1.0)
+    assert res.u == -1.0
+
+
+def test_planar_returns_2d_action():
+    flt = sm.SafetyFilter()
+    res = flt.filter_planar([0, 0], [20, 0], [[15, 0]], [[15, 0]], [3.0, 0.0])
+    assert res.u.shape == (2,)
+    assert np.all(res.u >= -5) and np.all(res.u <= 3)
+    assert res.a[0] * res.u[0] <= res.b[0] + 1e-6
+
+
+def test_paper_mode_is_stateful_and_resets():
+    flt = sm.SafetyFilter(mode="paper", alpha=0.5)
+    args = ([0, 0], [20, 0], [1, 0], [[15, 0]], [[15, 0]], 2.0)
+    first = flt.filter(*args)
+    second = flt.filter(*args)
+    assert first.alpha == 0.5
+    assert second.alpha > 0.5  # raised by the prediction of step 1
+    flt.reset()
+    assert flt.filter(*args).alpha == 0.5
+
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        ({"eta": 1.0}, "eta"),
+        ({"eta": 0.0}, "eta"),
+        ({"r_safe": 0.0}, "r_safe"),
+        ({"dt": -0.1}, "dt"),
+        ({"u_min": 3.0, "u_max": 3.0}, "u_min"),
+        ({"alpha": float("nan")}, "alpha"),
+        ({"mode": "bogus"}, "mode"),
+        ({"chance": "approx"}, "chance"),
+        ({"v_max": float("inf")}, "v_max"),
+    ],
+)
+def test_bad_config_names_the_field(kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        sm.SafetyFilter(**kwargs)
+
+
+@pytest.mark.parametrize(
+    "override, field",
+    [
+        ({"ego_pos": [0.0, float("nan")]}, "ego_pos"),
+        ({"ego_pos": [0.0, 0.0, 1.0]}, "ego_pos"),
+        ({"ego_dir": [0.0, 0.0]}, "ego_dir"),
+        ({"others_pos": [[1.0, 2.0, 3.0]]}, "others_pos"),
+        ({"others_vel": [[1.0, 2.0], [3.0, 4.0]]}, "others_vel"),
+        ({"u_nominal": float("inf")}, "u_nominal"),
+        ({"ego_noise_cov": [[1.0, 0.5], [0.0, 1.0]]}, "ego_noise_cov"),
+        ({"ego_noise_cov": [[-1.0, 0.0], [0.0, 1.0]]}, "ego_noise_cov"),
+        ({"others_noise_cov": [[[1.0, 2.0], [2.0, 1.0]]]}, "others_noise_cov"),
+        ({"others_noise_mean": [[0.0, 0.0], [0.0, 0.0]]}, "others_noise_mean"),
+        ({"ego_vel": "fast"}, "ego_vel"),
+    ],
+)
+def test_bad_inputs_name_the_parameter(override, field):
+    args = dict(ego_pos=[0.0, 0.0], ego_vel=[20.0, 0.0], ego_dir=[1.0, 0.0], others_pos=[[15.0, 0.0]], others_vel=[[15.0, 0.0]], u_nominal=0.0)
+    args.update(override)
+    flt = sm.SafetyFilter()
+    with pytest.raises(ValueError, match=field):
+        flt.filter(**args)
+
+
+finite = st.floats(-200, 200, allow_nan=False)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    mode=st.sampled_from(["none", "fixed", "paper", "adaptive"]),
+    others=st.lists(st.tuples(finite, finite, finite, finite), min_size=0, max_size=6),
+    ego_v=st.floats(-10, 60),
+    u_nom=st.floats(-1e6, 1e6),
+    alpha=st.floats(0, 50),
+    sigma=st.floats(0, 5),
+)
+def test_output_is_finite_and_within_effective_bounds(mode, others, ego_v, u_nom, alpha, sigma):
+    flt = sm.SafetyFilter(mode=mode, alpha=alpha)
+    pos = np.array([[o[0], o[1]] for o in others]).reshape(-1, 2)
+    vel = np.array([[o[2], o[3]] for o in others]).reshape(-1, 2) / 5
+    cov = np.tile(np.eye(2) * sigma**2, (len(others), 1, 1))
+    res = flt.filter([0, 0], [ego_v, 0], [1, 0], pos, vel, u_nom, others_noise_cov=cov)
+    assert math.isfinite(res.u)
+    assert -5.0 <= res.lo <= res.u <= res.hi <= 3.0
+    if mode == "adaptive" and math.isfinite(res.alpha_min):
+        assert res.feasible and res.alpha == pytest.approx(max(alpha, res.alpha_min))
