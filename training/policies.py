@@ -49,56 +49,73 @@ def constant_policy() -> Policy:
     return Policy("constant", lambda obs: accel_to_action(np.zeros(len(obs))))
 
 
+def _arrival_accel(d: np.ndarray, v: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """The constant acceleration that covers distance d in time t from speed v: 2 (d - v t) / t^2."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a = 2.0 * (d - v * t) / t**2
+    return np.where(t <= 0.0, np.inf, np.where(np.isinf(t), -np.inf, a))
+
+
 def gap_policy(
     v_target: float = 25.0,
     k_speed: float = 0.5,
-    conflict_s: float = 2.0,
-    brake: float = -3.0,
+    margin_s: float = 1.0,
     headway_s: float = 1.5,
     min_gap: float = 10.0,
     comfort_brake: float = 2.0,
 ) -> Policy:
     """Rule-based gap seeking from the observation alone.
 
-    * Merge conflicts: for every vehicle still on the ramp (below the main road), the merge point
-      x = 0 is located from the ramp geometry (the ramp is the line y = x tan 15deg, x < 0), which
-      gives both arrival times t_ego = d_ego / v_ego and t_ramp = d_ramp / v_ramp (the ego's own
-      position is clipped in the observation while it is more than 30 m before the merge point).
-      The vehicle with the smallest |t_ego - t_ramp| < `conflict_s` decides: if the ego would
-      arrive first it accelerates at U_MAX to clear the gap, otherwise it brakes at `brake` to
-      merge behind it.
-    * Otherwise it tracks `v_target` (u = k_speed (v_target - v)).
-    * Main-road vehicles ahead (including merged ones) cap u by the IDM law with desired gap
-      min_gap + v headway_s (+ the IDM closing-speed term with `comfort_brake`).
+    1. Cruise: u = k_speed (v_target - v).
+    2. Merge slot: the ramp is the line y = x tan 15deg (x < 0) ending at the merge point x = 0, so
+       every vehicle still on the ramp gives its arrival time t_k = (its distance to x = 0) / speed
+       and the ego's distance d to x = 0 (the ego's own position is clipped in the observation
+       while it is more than 30 m before the merge point). The free slots are the time intervals
+       before the first arrival, between two arrivals and after the last one, each shrunk by
+       `margin_s` at a vehicle. Arriving inside [t_lo, t_hi] from speed v means a constant
+       acceleration in [a(t_hi), a(t_lo)], a(t) = 2 (d - v t) / t^2; the ego takes the slot whose
+       range is closest to the cruise u and clips u into it (accelerate to go ahead, brake to
+       merge behind).
+    3. Main-road vehicles behind the ego push: u >= dv^2 / (2 gap) for a follower closing at dv.
+    4. Main-road vehicles ahead (merged ones included) cap u by the IDM law with desired gap
+       min_gap + v headway_s + the closing-speed term with `comfort_brake`.
     """
 
     def act(obs: np.ndarray) -> np.ndarray:
+        n = len(obs)
         v = np.maximum(obs[:, 0] * V_SCALE, 0.1)
         y_ego = obs[:, 3] * LAT_SCALE
-        others = obs[:, 4:].reshape(len(obs), -1, 5)
+        others = obs[:, 4:].reshape(n, -1, 5)
         dx, dy = others[..., 0] * POS_SCALE, others[..., 1] * POS_SCALE
-        vx, vy = v[:, None] + others[..., 2] * REL_V_SCALE, others[..., 3] * REL_V_SCALE
+        dvx, dvy = others[..., 2] * REL_V_SCALE, others[..., 3] * REL_V_SCALE
         present = others[..., 4] > 0.5
         y_abs = y_ego[:, None] + dy
-
         on_ramp = present & (y_abs < -0.5)
-        d_ego = dx - y_abs / np.tan(RAMP_ANGLE)  # ego distance to the merge point
-        d_ramp = -y_abs / np.sin(RAMP_ANGLE)
-        t_ego = d_ego / v[:, None]
-        t_ramp = d_ramp / np.maximum(np.hypot(vx, vy), 0.1)
-        dt = np.where(on_ramp & (d_ego > 0.0), t_ego - t_ramp, np.inf)
-        k = np.argmin(np.abs(dt), axis=1)
-        closest = dt[np.arange(len(obs)), k]
-        conflict = np.abs(closest) < conflict_s
 
-        u = np.clip(k_speed * (v_target - v), U_MIN, U_MAX)
-        u = np.where(conflict, np.where(closest < 0.0, U_MAX, brake), u)
+        u_cruise = np.clip(k_speed * (v_target - v), U_MIN, U_MAX)
+        d_ego = np.where(on_ramp, dx - y_abs / np.tan(RAMP_ANGLE), -np.inf).max(axis=1)
+        merging = on_ramp & (d_ego[:, None] > 0.0)
+        t_ramp = np.where(merging, -y_abs / np.sin(RAMP_ANGLE) / np.maximum(np.hypot(v[:, None] + dvx, dvy), 0.1), np.inf)
+        t_sorted = np.sort(t_ramp, axis=1)
+        t_lo = np.concatenate([np.zeros((n, 1)), t_sorted + margin_s], axis=1)
+        t_hi = np.concatenate([t_sorted - margin_s, np.full((n, 1), np.inf)], axis=1)
+        valid = (t_lo < t_hi) & np.concatenate([np.ones((n, 1), bool), np.isfinite(t_sorted)], axis=1)
+        d, vv = np.maximum(d_ego, 0.0)[:, None], v[:, None]
+        a_hi, a_lo = _arrival_accel(d, vv, t_hi), _arrival_accel(d, vv, t_lo)  # a(t_hi) <= a(t_lo)
+        u_slot = np.clip(u_cruise[:, None], a_hi, a_lo)
+        cost = np.where(valid, np.abs(u_slot - u_cruise[:, None]), np.inf)
+        best = np.argmin(cost, axis=1)
+        u = np.where(merging.any(axis=1), u_slot[np.arange(n), best], u_cruise)
 
-        ahead = present & ~on_ramp & (dx > 0.0)
-        gap = np.where(ahead, dx - 5.0, np.inf)  # bumper gap, 5 m vehicle length
-        dv = -others[..., 2] * REL_V_SCALE  # closing speed
-        s_star = min_gap + v[:, None] * headway_s + v[:, None] * dv / (2.0 * np.sqrt(U_MAX * comfort_brake))
-        u_idm = U_MAX * (1.0 - (v[:, None] / v_target) ** 4 - (np.maximum(s_star, 0.0) / np.maximum(gap, 0.1)) ** 2)
+        on_main = present & ~on_ramp
+        gap = np.hypot(dx, dy) - 5.0  # bumper gap, 5 m vehicle length
+        behind = on_main & (dx < 0.0) & (dvx > 0.0)
+        u_push = np.where(behind, dvx**2 / (2.0 * np.maximum(gap, 0.1)), -np.inf).max(axis=1)
+        u = np.maximum(u, u_push)
+
+        ahead = on_main & (dx > 0.0)
+        s_star = min_gap + vv * headway_s - vv * dvx / (2.0 * np.sqrt(U_MAX * comfort_brake))
+        u_idm = U_MAX * (1.0 - (vv / v_target) ** 4 - (np.maximum(s_star, 0.0) / np.maximum(gap, 0.1)) ** 2)
         u = np.minimum(u, np.where(ahead, u_idm, np.inf).min(axis=1))
         return accel_to_action(u)
 

@@ -43,7 +43,14 @@ pub struct BatchEnv {
 }
 
 impl BatchEnv {
-    pub fn new(n: usize, scenario: Scenario, filter: Option<FilterConfig>, cfg: EnvConfig, seed: u64, autoreset: Autoreset) -> Result<Self> {
+    pub fn new(
+        n: usize,
+        scenario: Scenario,
+        filter: Option<FilterConfig>,
+        cfg: EnvConfig,
+        seed: u64,
+        autoreset: Autoreset,
+    ) -> Result<Self> {
         if n == 0 {
             return Err(Error::param("num_envs", 0, "num_envs >= 1"));
         }
@@ -57,7 +64,12 @@ impl BatchEnv {
             e.reset(Some(seed.wrapping_add(i as u64)), &mut scratch);
             envs.push(e);
         }
-        Ok(BatchEnv { envs, autoreset, obs_dim, act_dim })
+        Ok(BatchEnv {
+            envs,
+            autoreset,
+            obs_dim,
+            act_dim,
+        })
     }
 
     pub fn len(&self) -> usize {
@@ -79,7 +91,11 @@ impl BatchEnv {
     fn check_len(&self, field: &str, len: usize, per_env: usize) -> Result<()> {
         let want = self.envs.len() * per_env;
         if len != want {
-            return Err(Error::shape(field, format!("{len} elements"), format!("{want} ({} × {per_env})", self.envs.len())));
+            return Err(Error::shape(
+                field,
+                format!("{len} elements"),
+                format!("{want} ({} × {per_env})", self.envs.len()),
+            ));
         }
         Ok(())
     }
@@ -88,14 +104,24 @@ impl BatchEnv {
     pub fn reset(&mut self, seed: Option<u64>, obs: &mut [f32]) -> Result<()> {
         self.check_len("obs", obs.len(), self.obs_dim)?;
         let d = self.obs_dim;
-        self.envs.par_iter_mut().zip(obs.par_chunks_mut(d)).with_min_len(MIN_PER_TASK).enumerate().for_each(|(i, (e, o))| {
-            e.reset(seed.map(|s| s.wrapping_add(i as u64)), o);
-        });
+        self.envs
+            .par_iter_mut()
+            .zip(obs.par_chunks_mut(d))
+            .with_min_len(MIN_PER_TASK)
+            .enumerate()
+            .for_each(|(i, (e, o))| {
+                e.reset(seed.map(|s| s.wrapping_add(i as u64)), o);
+            });
         Ok(())
     }
 
     /// Resets only the envs whose `mask` entry is true (Gymnasium's `reset(options={"reset_mask": …})`).
-    pub fn reset_masked(&mut self, seed: Option<u64>, mask: &[bool], obs: &mut [f32]) -> Result<()> {
+    pub fn reset_masked(
+        &mut self,
+        seed: Option<u64>,
+        mask: &[bool],
+        obs: &mut [f32],
+    ) -> Result<()> {
         self.check_len("reset_mask", mask.len(), 1)?;
         self.check_len("obs", obs.len(), self.obs_dim)?;
         let d = self.obs_dim;
@@ -116,7 +142,11 @@ impl BatchEnv {
                 e.reset(seed, &mut obs[i * d..(i + 1) * d]);
                 Ok(())
             }
-            None => Err(Error::param("index", i, format!("index < {}", self.envs.len()))),
+            None => Err(Error::param(
+                "index",
+                i,
+                format!("index < {}", self.envs.len()),
+            )),
         }
     }
 
@@ -125,7 +155,11 @@ impl BatchEnv {
     pub fn step(&mut self, actions: &[f64], out: BatchOut<'_>) -> Result<()> {
         self.check_len("actions", actions.len(), self.act_dim)?;
         if let Some(k) = actions.iter().position(|a| !a.is_finite()) {
-            return Err(Error::param(format!("actions[{}, {}]", k / self.act_dim, k % self.act_dim), actions[k], "a finite number"));
+            return Err(Error::param(
+                format!("actions[{}, {}]", k / self.act_dim, k % self.act_dim),
+                actions[k],
+                "a finite number",
+            ));
         }
         let n = self.envs.len();
         for (f, len, per) in [
@@ -142,20 +176,42 @@ impl BatchEnv {
         let (d, a, mode) = (self.obs_dim, self.act_dim, self.autoreset);
         let threads = rayon::current_num_threads().max(1);
         let chunk = n.div_ceil(threads * 4).max(MIN_PER_TASK);
-        let work = |(((((((envs, act), obs), fin), rew), term), trunc), (flag, info)): ChunkRefs<'_>| {
-            for (i, e) in envs.iter_mut().enumerate() {
-                let o = &mut obs[i * d..(i + 1) * d];
-                let row = step_one(e, &act[i * a..(i + 1) * a], o, &mut fin[i * d..(i + 1) * d], mode);
-                rew[i] = row.0.reward;
-                term[i] = row.0.terminated;
-                trunc[i] = row.0.truncated;
-                info[i] = row.0.info;
-                flag[i] = row.1;
-            }
-        };
+        let work =
+            |(((((((envs, act), obs), fin), rew), term), trunc), (flag, info)): ChunkRefs<'_>| {
+                for (i, e) in envs.iter_mut().enumerate() {
+                    let o = &mut obs[i * d..(i + 1) * d];
+                    let row = step_one(
+                        e,
+                        &act[i * a..(i + 1) * a],
+                        o,
+                        &mut fin[i * d..(i + 1) * d],
+                        mode,
+                    );
+                    rew[i] = row.0.reward;
+                    term[i] = row.0.terminated;
+                    trunc[i] = row.0.truncated;
+                    info[i] = row.0.info;
+                    flag[i] = row.1;
+                }
+            };
         if n <= chunk {
             // Too few envs to be worth a thread hop: step them here.
-            let refs = ((((((( &mut self.envs[..], actions), &mut *out.obs), &mut *out.final_obs), &mut *out.reward), &mut *out.terminated), &mut *out.truncated), (&mut *out.reset_flag, &mut *out.info));
+            let refs = (
+                (
+                    (
+                        (
+                            (
+                                ((&mut self.envs[..], actions), &mut *out.obs),
+                                &mut *out.final_obs,
+                            ),
+                            &mut *out.reward,
+                        ),
+                        &mut *out.terminated,
+                    ),
+                    &mut *out.truncated,
+                ),
+                (&mut *out.reset_flag, &mut *out.info),
+            );
             work(refs);
             return Ok(());
         }
@@ -167,19 +223,41 @@ impl BatchEnv {
             .zip(out.reward.par_chunks_mut(chunk))
             .zip(out.terminated.par_chunks_mut(chunk))
             .zip(out.truncated.par_chunks_mut(chunk))
-            .zip(out.reset_flag.par_chunks_mut(chunk).zip(out.info.par_chunks_mut(chunk)))
+            .zip(
+                out.reset_flag
+                    .par_chunks_mut(chunk)
+                    .zip(out.info.par_chunks_mut(chunk)),
+            )
             .for_each(work);
         Ok(())
     }
 }
 
 type ChunkRefs<'a> = (
-    (((((( &'a mut [MergeEnv], &'a [f64]), &'a mut [f32]), &'a mut [f32]), &'a mut [f64]), &'a mut [bool]), &'a mut [bool]),
+    (
+        (
+            (
+                (
+                    ((&'a mut [MergeEnv], &'a [f64]), &'a mut [f32]),
+                    &'a mut [f32],
+                ),
+                &'a mut [f64],
+            ),
+            &'a mut [bool],
+        ),
+        &'a mut [bool],
+    ),
     (&'a mut [bool], &'a mut [StepInfo]),
 );
 
 /// One env's step under an autoreset mode; returns the transition and the reset flag.
-fn step_one(e: &mut MergeEnv, action: &[f64], obs: &mut [f32], final_obs: &mut [f32], mode: Autoreset) -> (Transition, bool) {
+fn step_one(
+    e: &mut MergeEnv,
+    action: &[f64],
+    obs: &mut [f32],
+    final_obs: &mut [f32],
+    mode: Autoreset,
+) -> (Transition, bool) {
     match mode {
         Autoreset::NextStep if e.done() => {
             e.reset(None, obs);

@@ -35,7 +35,11 @@ impl ChanceMode {
         match s {
             "exact" => Ok(ChanceMode::Exact),
             "paper" => Ok(ChanceMode::Paper),
-            _ => Err(crate::Error::param("chance", format!("{s:?}"), "\"exact\" or \"paper\"")),
+            _ => Err(crate::Error::param(
+                "chance",
+                format!("{s:?}"),
+                "\"exact\" or \"paper\"",
+            )),
         }
     }
     pub fn name(self) -> &'static str {
@@ -62,7 +66,13 @@ pub struct Agent {
 
 impl Agent {
     pub fn new(pos: Vec2, vel: Vec2) -> Self {
-        Agent { pos, vel, noise_mean: Vec2::zeros(), noise_cov: Mat2::zeros(), acc: Vec2::zeros() }
+        Agent {
+            pos,
+            vel,
+            noise_mean: Vec2::zeros(),
+            noise_cov: Mat2::zeros(),
+            acc: Vec2::zeros(),
+        }
     }
 }
 

@@ -33,7 +33,14 @@ pub struct IdmParams {
 
 impl Default for IdmParams {
     fn default() -> Self {
-        IdmParams { a_max: 1.5, b_comf: 2.0, headway: 1.5, s0: 2.0, delta: 4.0, b_max: 8.0 }
+        IdmParams {
+            a_max: 1.5,
+            b_comf: 2.0,
+            headway: 1.5,
+            s0: 2.0,
+            delta: 4.0,
+            b_max: 8.0,
+        }
     }
 }
 
@@ -44,7 +51,10 @@ impl IdmParams {
         let free = 1.0 - (v / v0.max(0.1)).powf(self.delta);
         let interaction = match leader {
             Some((gap, v_lead)) => {
-                let s_star = self.s0 + (v * self.headway + v * (v - v_lead) / (2.0 * (self.a_max * self.b_comf).sqrt())).max(0.0);
+                let s_star = self.s0
+                    + (v * self.headway
+                        + v * (v - v_lead) / (2.0 * (self.a_max * self.b_comf).sqrt()))
+                    .max(0.0);
                 (s_star / gap.max(0.1)).powi(2)
             }
             None => 0.0,

@@ -25,7 +25,11 @@ impl ActionMode {
         match s {
             "accel" => Ok(ActionMode::Accel),
             "accel_alpha" => Ok(ActionMode::AccelAlpha),
-            _ => Err(Error::param("action", format!("{s:?}"), "\"accel\" or \"accel_alpha\"")),
+            _ => Err(Error::param(
+                "action",
+                format!("{s:?}"),
+                "\"accel\" or \"accel_alpha\"",
+            )),
         }
     }
     pub fn dim(self) -> usize {
@@ -58,7 +62,15 @@ pub struct RewardConfig {
 
 impl Default for RewardConfig {
     fn default() -> Self {
-        RewardConfig { target_speed: 25.0, w_speed: 0.1, w_accel: 0.02, w_jerk: 0.02, w_intervention: 0.05, collision_penalty: 10.0, success_bonus: 5.0 }
+        RewardConfig {
+            target_speed: 25.0,
+            w_speed: 0.1,
+            w_accel: 0.02,
+            w_jerk: 0.02,
+            w_intervention: 0.05,
+            collision_penalty: 10.0,
+            success_bonus: 5.0,
+        }
     }
 }
 
@@ -76,7 +88,12 @@ pub struct EnvConfig {
 
 impl Default for EnvConfig {
     fn default() -> Self {
-        EnvConfig { action: ActionMode::Accel, alpha_range: [0.0, 10.0], k_nearest: 4, reward: RewardConfig::default() }
+        EnvConfig {
+            action: ActionMode::Accel,
+            alpha_range: [0.0, 10.0],
+            k_nearest: 4,
+            reward: RewardConfig::default(),
+        }
     }
 }
 
@@ -90,10 +107,18 @@ impl EnvConfig {
     pub fn validate(&self) -> Result<()> {
         let [a, b] = self.alpha_range;
         if !(a.is_finite() && b.is_finite() && 0.0 <= a && a < b) {
-            return Err(Error::param("alpha_range", format!("[{a}, {b}]"), "0 <= lo < hi, finite"));
+            return Err(Error::param(
+                "alpha_range",
+                format!("[{a}, {b}]"),
+                "0 <= lo < hi, finite",
+            ));
         }
         if self.k_nearest == 0 || self.k_nearest > 16 {
-            return Err(Error::param("k_nearest", self.k_nearest, "1 <= k_nearest <= 16"));
+            return Err(Error::param(
+                "k_nearest",
+                self.k_nearest,
+                "1 <= k_nearest <= 16",
+            ));
         }
         let r = &self.reward;
         for (f, x) in [
@@ -108,7 +133,11 @@ impl EnvConfig {
             check_finite(f, x)?;
         }
         if r.target_speed <= 0.0 {
-            return Err(Error::param("reward.target_speed", r.target_speed, "target_speed > 0"));
+            return Err(Error::param(
+                "reward.target_speed",
+                r.target_speed,
+                "target_speed > 0",
+            ));
         }
         Ok(())
     }
@@ -156,10 +185,21 @@ pub struct MergeEnv {
 }
 
 impl MergeEnv {
-    pub fn new(scenario: Scenario, filter: Option<FilterConfig>, cfg: EnvConfig, seed: u64) -> Result<Self> {
+    pub fn new(
+        scenario: Scenario,
+        filter: Option<FilterConfig>,
+        cfg: EnvConfig,
+        seed: u64,
+    ) -> Result<Self> {
         cfg.validate()?;
         let sim = Simulator::new(scenario, filter, seed)?;
-        Ok(MergeEnv { sim, cfg, prev_u: 0.0, done: false, order: Vec::new() })
+        Ok(MergeEnv {
+            sim,
+            cfg,
+            prev_u: 0.0,
+            done: false,
+            order: Vec::new(),
+        })
     }
 
     pub fn sim(&self) -> &Simulator {
@@ -193,7 +233,11 @@ impl MergeEnv {
     /// Checks an action: right length, every element finite. Leaves the env untouched.
     pub fn check_action(&self, action: &[f64]) -> Result<()> {
         if action.len() != self.action_dim() {
-            return Err(Error::shape("action", format!("({},)", action.len()), format!("({},)", self.action_dim())));
+            return Err(Error::shape(
+                "action",
+                format!("({},)", action.len()),
+                format!("({},)", self.action_dim()),
+            ));
         }
         for (i, a) in action.iter().enumerate() {
             if !a.is_finite() {
@@ -213,7 +257,11 @@ impl MergeEnv {
         let u = lin(action[0], f.u_min, f.u_max);
         let alpha = match self.cfg.action {
             ActionMode::Accel => None,
-            ActionMode::AccelAlpha => Some(lin(action[1], self.cfg.alpha_range[0], self.cfg.alpha_range[1])),
+            ActionMode::AccelAlpha => Some(lin(
+                action[1],
+                self.cfg.alpha_range[0],
+                self.cfg.alpha_range[1],
+            )),
         };
         (u, alpha)
     }
@@ -234,7 +282,12 @@ impl MergeEnv {
         self.prev_u = rec.filter.u;
         self.done = terminated || truncated;
         self.observe(obs);
-        Transition { reward, terminated, truncated, info: info_of(&rec, success) }
+        Transition {
+            reward,
+            terminated,
+            truncated,
+            info: info_of(&rec, success),
+        }
     }
 
     fn reward(&self, rec: &StepRecord, success: bool) -> f64 {
@@ -245,7 +298,10 @@ impl MergeEnv {
         let u = rec.filter.u / u_scale;
         let jerk = (rec.filter.u - self.prev_u) / u_scale;
         let intervention = (rec.filter.u - rec.u_nominal).abs() / u_scale;
-        let mut total = r.w_speed * speed - r.w_accel * u * u - r.w_jerk * jerk * jerk - r.w_intervention * intervention;
+        let mut total = r.w_speed * speed
+            - r.w_accel * u * u
+            - r.w_jerk * jerk * jerk
+            - r.w_intervention * intervention;
         if rec.collision {
             total -= r.collision_penalty;
         }
@@ -272,16 +328,24 @@ impl MergeEnv {
         self.order.clear();
         self.order.extend(0..sim.others().len());
         let d = sim.distances();
-        self.order.sort_unstable_by(|&i, &j| d[i].total_cmp(&d[j]).then(i.cmp(&j)));
+        self.order
+            .sort_unstable_by(|&i, &j| d[i].total_cmp(&d[j]).then(i.cmp(&j)));
         let k = self.cfg.k_nearest;
         for slot in 0..k {
-            let o = &mut obs[EGO_OBS + PER_VEHICLE_OBS * slot..EGO_OBS + PER_VEHICLE_OBS * (slot + 1)];
+            let o =
+                &mut obs[EGO_OBS + PER_VEHICLE_OBS * slot..EGO_OBS + PER_VEHICLE_OBS * (slot + 1)];
             match self.order.get(slot) {
                 Some(&i) => {
                     let m = &sim.others()[i];
                     let dp = m.position(road) - pe;
                     let dv = m.tangent(road) * m.v - ve;
-                    o.copy_from_slice(&[c(dp.x / POS_SCALE), c(dp.y / POS_SCALE), c(dv.x / VEL_SCALE), c(dv.y / VEL_SCALE), 1.0]);
+                    o.copy_from_slice(&[
+                        c(dp.x / POS_SCALE),
+                        c(dp.y / POS_SCALE),
+                        c(dv.x / VEL_SCALE),
+                        c(dv.y / VEL_SCALE),
+                        1.0,
+                    ]);
                 }
                 None => o.fill(0.0),
             }

@@ -6,9 +6,17 @@ use std::fmt;
 #[derive(Debug, Clone, PartialEq)]
 pub enum Error {
     /// A parameter has a value outside its domain.
-    InvalidParam { field: String, value: String, expected: String },
+    InvalidParam {
+        field: String,
+        value: String,
+        expected: String,
+    },
     /// An array has the wrong shape.
-    Shape { field: String, got: String, expected: String },
+    Shape {
+        field: String,
+        got: String,
+        expected: String,
+    },
     /// A scenario could not be parsed or names an unknown scenario.
     Scenario(String),
     /// The operation needs a state that is not there (e.g. `step` before `reset`).
@@ -16,22 +24,52 @@ pub enum Error {
 }
 
 impl Error {
-    pub fn param(field: impl Into<String>, value: impl fmt::Display, expected: impl Into<String>) -> Self {
-        Error::InvalidParam { field: field.into(), value: value.to_string(), expected: expected.into() }
+    pub fn param(
+        field: impl Into<String>,
+        value: impl fmt::Display,
+        expected: impl Into<String>,
+    ) -> Self {
+        Error::InvalidParam {
+            field: field.into(),
+            value: value.to_string(),
+            expected: expected.into(),
+        }
     }
-    pub fn shape(field: impl Into<String>, got: impl Into<String>, expected: impl Into<String>) -> Self {
-        Error::Shape { field: field.into(), got: got.into(), expected: expected.into() }
+    pub fn shape(
+        field: impl Into<String>,
+        got: impl Into<String>,
+        expected: impl Into<String>,
+    ) -> Self {
+        Error::Shape {
+            field: field.into(),
+            got: got.into(),
+            expected: expected.into(),
+        }
     }
 }
 
 impl fmt::Display for Error {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            Error::InvalidParam { field, value, expected } => {
-                write!(f, "invalid value for `{field}`: {value} (expected {expected})")
+            Error::InvalidParam {
+                field,
+                value,
+                expected,
+            } => {
+                write!(
+                    f,
+                    "invalid value for `{field}`: {value} (expected {expected})"
+                )
             }
-            Error::Shape { field, got, expected } => {
-                write!(f, "wrong shape for `{field}`: got {got}, expected {expected}")
+            Error::Shape {
+                field,
+                got,
+                expected,
+            } => {
+                write!(
+                    f,
+                    "wrong shape for `{field}`: got {got}, expected {expected}"
+                )
             }
             Error::Scenario(msg) => write!(f, "scenario error: {msg}"),
             Error::State(msg) => write!(f, "{msg}"),
@@ -56,7 +94,11 @@ pub fn check_finite(field: &str, x: f64) -> Result<()> {
 pub fn check_all_finite(field: &str, xs: &[f64]) -> Result<()> {
     match xs.iter().position(|x| !x.is_finite()) {
         None => Ok(()),
-        Some(i) => Err(Error::param(format!("{field}[{i}]"), xs[i], "a finite number")),
+        Some(i) => Err(Error::param(
+            format!("{field}[{i}]"),
+            xs[i],
+            "a finite number",
+        )),
     }
 }
 
@@ -73,7 +115,11 @@ pub fn check_cov(field: &str, m: [[f64; 2]; 2]) -> Result<()> {
     }
     let tol = 1e-12 * scale * scale;
     if a < -tol || d < -tol || a * d - b * c < -tol {
-        return Err(Error::param(field, show(), "a positive semidefinite matrix"));
+        return Err(Error::param(
+            field,
+            show(),
+            "a positive semidefinite matrix",
+        ));
     }
     Ok(())
 }

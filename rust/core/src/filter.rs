@@ -30,7 +30,11 @@ impl FilterMode {
             "fixed" => Ok(FilterMode::Fixed),
             "paper" => Ok(FilterMode::Paper),
             "adaptive" => Ok(FilterMode::Adaptive),
-            _ => Err(Error::param("mode", format!("{s:?}"), "one of \"none\", \"fixed\", \"paper\", \"adaptive\"")),
+            _ => Err(Error::param(
+                "mode",
+                format!("{s:?}"),
+                "one of \"none\", \"fixed\", \"paper\", \"adaptive\"",
+            )),
         }
     }
     pub fn name(self) -> &'static str {
@@ -41,7 +45,12 @@ impl FilterMode {
             FilterMode::Adaptive => "adaptive",
         }
     }
-    pub const ALL: [FilterMode; 4] = [FilterMode::None, FilterMode::Fixed, FilterMode::Paper, FilterMode::Adaptive];
+    pub const ALL: [FilterMode; 4] = [
+        FilterMode::None,
+        FilterMode::Fixed,
+        FilterMode::Paper,
+        FilterMode::Adaptive,
+    ];
 }
 
 /// The filter's parameters (SI units). Defaults are the paper's validity-test values.
@@ -108,13 +117,21 @@ impl FilterConfig {
             return Err(Error::param("dt", self.dt, "dt > 0"));
         }
         if self.u_min >= self.u_max {
-            return Err(Error::param("u_min", self.u_min, format!("u_min < u_max = {}", self.u_max)));
+            return Err(Error::param(
+                "u_min",
+                self.u_min,
+                format!("u_min < u_max = {}", self.u_max),
+            ));
         }
         if self.alpha < 0.0 {
             return Err(Error::param("alpha", self.alpha, "alpha >= 0"));
         }
         if self.v_min > self.v_max {
-            return Err(Error::param("v_min", self.v_min, format!("v_min <= v_max = {}", self.v_max)));
+            return Err(Error::param(
+                "v_min",
+                self.v_min,
+                format!("v_min <= v_max = {}", self.v_max),
+            ));
         }
         Ok(())
     }
@@ -177,7 +194,12 @@ impl SafetyFilter {
     pub fn new(cfg: FilterConfig) -> Result<Self> {
         cfg.validate()?;
         let z = Normal::standard().inverse_cdf(cfg.eta);
-        Ok(SafetyFilter { cfg, kz: cfg.chance.factor() * z, paper_next_alpha: None, terms: Vec::new() })
+        Ok(SafetyFilter {
+            cfg,
+            kz: cfg.chance.factor() * z,
+            paper_next_alpha: None,
+            terms: Vec::new(),
+        })
     }
 
     pub fn config(&self) -> &FilterConfig {
@@ -207,7 +229,8 @@ impl SafetyFilter {
     fn compute_terms(&mut self, ego: &Agent, dir: &Vec2, others: &[Agent]) {
         let (dt, r, kz) = (self.cfg.dt, self.cfg.r_safe, self.kz);
         self.terms.clear();
-        self.terms.extend(others.iter().map(|m| pair_term(ego, dir, m, dt, r, kz)));
+        self.terms
+            .extend(others.iter().map(|m| pair_term(ego, dir, m, dt, r, kz)));
     }
 
     /// Filters ū (1-D, u_e = a·t_e).
@@ -276,18 +299,31 @@ impl SafetyFilter {
     /// The planar form (u ∈ R², per-axis bounds [U_min, U_max]; the paper's Theorem 1 before the
     /// reduction). The QP is solved by Clarabel and α* found by bisection on the monotone
     /// feasibility. Speed limits are not applied (they are defined along a lane).
-    pub fn filter_planar(&mut self, ego: &Agent, others: &[Agent], u_nominal: Vec2, alpha_nominal: Option<f64>) -> Result<PlanarStep> {
+    pub fn filter_planar(
+        &mut self,
+        ego: &Agent,
+        others: &[Agent],
+        u_nominal: Vec2,
+        alpha_nominal: Option<f64>,
+    ) -> Result<PlanarStep> {
         let mode = self.cfg.mode;
         if mode == FilterMode::Paper {
-            return Err(Error::param("mode", "\"paper\"", "\"none\", \"fixed\" or \"adaptive\" for the planar form"));
+            return Err(Error::param(
+                "mode",
+                "\"paper\"",
+                "\"none\", \"fixed\" or \"adaptive\" for the planar form",
+            ));
         }
         // Terms with dir = x̂ give T and h; A's x component. A's y component is −2Δt·Δy.
         self.compute_terms(ego, &Vec2::x(), others);
         let dt = self.cfg.dt;
-        let rows: Vec<[f64; 2]> = others.iter().map(|m| {
-            let d = ego.pos - m.pos;
-            [-2.0 * dt * d.x, -2.0 * dt * d.y]
-        }).collect();
+        let rows: Vec<[f64; 2]> = others
+            .iter()
+            .map(|m| {
+                let d = ego.pos - m.pos;
+                [-2.0 * dt * d.x, -2.0 * dt * d.y]
+            })
+            .collect();
         let alpha_nom = alpha_nominal.unwrap_or(self.cfg.alpha);
         let (lo, hi) = (self.cfg.u_min, self.cfg.u_max);
         let clipped = Vec2::new(u_nominal.x.clamp(lo, hi), u_nominal.y.clamp(lo, hi));
@@ -298,13 +334,18 @@ impl SafetyFilter {
             g_rows: rows.iter().map(|r| r.to_vec()).collect(),
             g: self.terms.iter().map(|t| t.b(alpha)).collect(),
         };
-        let feasible_at = |alpha: f64| matches!(qp::solve_clarabel(&problem(alpha)), QpOutcome::Solved(_));
+        let feasible_at =
+            |alpha: f64| matches!(qp::solve_clarabel(&problem(alpha)), QpOutcome::Solved(_));
         let alpha_min = if self.terms.iter().any(|t| t.h <= 0.0) {
             f64::INFINITY
         } else {
             bisect_alpha_min(feasible_at, alpha_nom)
         };
-        let alpha = if mode == FilterMode::Adaptive && alpha_min.is_finite() { alpha_nom.max(alpha_min) } else { alpha_nom };
+        let alpha = if mode == FilterMode::Adaptive && alpha_min.is_finite() {
+            alpha_nom.max(alpha_min)
+        } else {
+            alpha_nom
+        };
         let solved = match qp::solve_clarabel(&problem(alpha)) {
             QpOutcome::Solved(x) => Some(Vec2::new(x[0].clamp(lo, hi), x[1].clamp(lo, hi))),
             _ => None,
@@ -355,12 +396,28 @@ pub fn bisect_alpha_min(feasible: impl Fn(f64) -> bool, start: f64) -> f64 {
 
 /// Planar least violation: minimize s subject to (A_m·u − b_m)/w_m ≤ s and the box, with a tiny
 /// pull toward ū so that the minimizer is unique. Solved by Clarabel; ū clipped if it fails.
-fn planar_least_violation(rows: &[[f64; 2]], terms: &[PairTerm], alpha: f64, dt: f64, lo: f64, hi: f64, u_nom: Vec2) -> Vec2 {
+fn planar_least_violation(
+    rows: &[[f64; 2]],
+    terms: &[PairTerm],
+    alpha: f64,
+    dt: f64,
+    lo: f64,
+    hi: f64,
+    u_nom: Vec2,
+) -> Vec2 {
     use clarabel::algebra::CscMatrix;
-    use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
+    use clarabel::solver::{
+        DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
+    };
     let clipped = Vec2::new(u_nom.x.clamp(lo, hi), u_nom.y.clamp(lo, hi));
     let reg = 1e-6;
-    let pm = CscMatrix::new(3, 3, vec![0, 1, 2, 2], vec![0, 1], vec![2.0 * reg, 2.0 * reg]);
+    let pm = CscMatrix::new(
+        3,
+        3,
+        vec![0, 1, 2, 2],
+        vec![0, 1],
+        vec![2.0 * reg, 2.0 * reg],
+    );
     let q = [-2.0 * reg * u_nom.x, -2.0 * reg * u_nom.y, 1.0];
     let mut dense: Vec<Vec<f64>> = Vec::new();
     let mut b = Vec::new();
@@ -381,8 +438,12 @@ fn planar_least_violation(rows: &[[f64; 2]], terms: &[PairTerm], alpha: f64, dt:
     }
     let am = CscMatrix::from(&dense);
     let cones = [SupportedConeT::NonnegativeConeT(b.len())];
-    let Ok(settings) = DefaultSettingsBuilder::default().verbose(false).build() else { return clipped };
-    let Ok(mut solver) = DefaultSolver::new(&pm, &q, &am, &b, &cones, settings) else { return clipped };
+    let Ok(settings) = DefaultSettingsBuilder::default().verbose(false).build() else {
+        return clipped;
+    };
+    let Ok(mut solver) = DefaultSolver::new(&pm, &q, &am, &b, &cones, settings) else {
+        return clipped;
+    };
     solver.solve();
     match solver.solution.status {
         SolverStatus::Solved | SolverStatus::AlmostSolved => {

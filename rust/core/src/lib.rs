@@ -9,7 +9,9 @@ pub mod qp;
 
 pub use cbf::{Agent, ChanceMode, Mat2, PairTerm, Vec2};
 pub use error::{Error, Result};
-pub use filter::{FilterConfig, FilterOverrides, FilterInput, FilterMode, FilterStep, PlanarStep, SafetyFilter};
+pub use filter::{
+    FilterConfig, FilterInput, FilterMode, FilterOverrides, FilterStep, PlanarStep, SafetyFilter,
+};
 pub mod driver;
 pub mod road;
 pub mod scenario;

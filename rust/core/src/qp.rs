@@ -25,7 +25,8 @@ pub struct Interval {
 impl Interval {
     /// Non-empty up to rounding.
     pub fn is_nonempty(&self) -> bool {
-        self.zero_slope_ok && self.lo <= self.hi + REL_TOL * (1.0 + self.lo.abs() + self.hi.abs()) + self.slack
+        self.zero_slope_ok
+            && self.lo <= self.hi + REL_TOL * (1.0 + self.lo.abs() + self.hi.abs()) + self.slack
     }
     /// The point of the interval closest to `u` (the 1-D QP's solution); at a rounding-level
     /// empty interval, its midpoint.
@@ -62,7 +63,12 @@ pub fn feasible_interval(terms: &[PairTerm], alpha: f64, lo: f64, hi: f64) -> In
             ok &= b >= -REL_TOL * (1.0 + (alpha * c.h).abs() + c.t.abs());
         }
     }
-    Interval { lo: l, hi: u, zero_slope_ok: ok, slack: slack_l + slack_u }
+    Interval {
+        lo: l,
+        hi: u,
+        zero_slope_ok: ok,
+        slack: slack_l + slack_u,
+    }
 }
 
 /// The exact smallest α ≥ 0 at which the constraint set is non-empty, or +∞ when none exists
@@ -97,7 +103,14 @@ pub fn alpha_min(terms: &[PairTerm], lo: f64, hi: f64) -> f64 {
 /// acceleration), then takes the minimizer closest to `u_nom`. Exact: the maximum of lines is
 /// convex and piecewise linear, so its minimum lies at an end of the interval or at a crossing of
 /// a rising and a falling line.
-pub fn least_violation(terms: &[PairTerm], alpha: f64, dt: f64, lo: f64, hi: f64, u_nom: f64) -> f64 {
+pub fn least_violation(
+    terms: &[PairTerm],
+    alpha: f64,
+    dt: f64,
+    lo: f64,
+    hi: f64,
+    u_nom: f64,
+) -> f64 {
     if terms.is_empty() {
         return u_nom.clamp(lo, hi);
     }
@@ -105,10 +118,15 @@ pub fn least_violation(terms: &[PairTerm], alpha: f64, dt: f64, lo: f64, hi: f64
         let w = (2.0 * dt * c.dist).max(f64::MIN_POSITIVE);
         (c.a / w, -c.b(alpha) / w) // g(a) = slope·a + offset
     };
-    let worst = |a: f64| terms.iter().map(|c| {
-        let (s, o) = line(c);
-        s * a + o
-    }).fold(f64::NEG_INFINITY, f64::max);
+    let worst = |a: f64| {
+        terms
+            .iter()
+            .map(|c| {
+                let (s, o) = line(c);
+                s * a + o
+            })
+            .fold(f64::NEG_INFINITY, f64::max)
+    };
     let mut best_v = worst(lo);
     let mut consider = |a: f64| {
         if a >= lo && a <= hi {
@@ -140,7 +158,11 @@ pub fn least_violation(terms: &[PairTerm], alpha: f64, dt: f64, lo: f64, hi: f64
             l = l.max(rhs / s);
         }
     }
-    if l <= u { u_nom.clamp(l, u) } else { 0.5 * (l + u) }
+    if l <= u {
+        u_nom.clamp(l, u)
+    } else {
+        0.5 * (l + u)
+    }
 }
 
 /// A QP: minimize ‖x − x_nom‖² subject to lo ≤ x ≤ hi and G·x ≤ g (rows of G given densely).
@@ -166,7 +188,9 @@ pub enum QpOutcome {
 /// reference the exact 1-D solution is tested against.
 pub fn solve_clarabel(p: &QpProblem) -> QpOutcome {
     use clarabel::algebra::CscMatrix;
-    use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
+    use clarabel::solver::{
+        DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
+    };
 
     let n = p.x_nom.len();
     // ½xᵀ(2I)x − 2x_nomᵀx has the same minimizer as ‖x − x_nom‖².
@@ -219,8 +243,12 @@ pub fn solve_clarabel(p: &QpProblem) -> QpOutcome {
         };
         solver.solve();
         outcome = match solver.solution.status {
-            SolverStatus::Solved | SolverStatus::AlmostSolved => QpOutcome::Solved(solver.solution.x.clone()),
-            SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => QpOutcome::Infeasible,
+            SolverStatus::Solved | SolverStatus::AlmostSolved => {
+                QpOutcome::Solved(solver.solution.x.clone())
+            }
+            SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
+                QpOutcome::Infeasible
+            }
             s => QpOutcome::Failed(format!("{s:?}")),
         };
         if !matches!(outcome, QpOutcome::Failed(_)) {

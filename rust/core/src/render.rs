@@ -31,13 +31,26 @@ pub fn render(sim: &Simulator) -> Vec<u8> {
     let road = sim.road();
     let ego_pos = sim.ego().position(road);
     // World (x right, y up) to pixels: the ego a third from the left, the main road 35 % from the top.
-    let origin = (ego_pos.x as f32 - WIDTH as f32 / SCALE / 3.0, HEIGHT as f32 * 0.35);
-    let to_px = |p: Vec2| ((p.x as f32 - origin.0) * SCALE, origin.1 - p.y as f32 * SCALE);
+    let origin = (
+        ego_pos.x as f32 - WIDTH as f32 / SCALE / 3.0,
+        HEIGHT as f32 * 0.35,
+    );
+    let to_px = |p: Vec2| {
+        (
+            (p.x as f32 - origin.0) * SCALE,
+            origin.1 - p.y as f32 * SCALE,
+        )
+    };
     let id = Transform::identity();
 
     // Main road: a band along y = 0.
     let asphalt = paint([70, 70, 74]);
-    if let Some(r) = Rect::from_xywh(0.0, origin.1 - LANE_WIDTH / 2.0 * SCALE, WIDTH as f32, LANE_WIDTH * SCALE) {
+    if let Some(r) = Rect::from_xywh(
+        0.0,
+        origin.1 - LANE_WIDTH / 2.0 * SCALE,
+        WIDTH as f32,
+        LANE_WIDTH * SCALE,
+    ) {
         pm.fill_rect(r, &asphalt, id, None);
     }
     // Ramp: a band along its direction for s < 0, drawn as a thick line.
@@ -47,11 +60,25 @@ pub fn render(sim: &Simulator) -> Vec<u8> {
     pb.move_to(a.0, a.1);
     pb.line_to(b.0, b.1);
     if let Some(path) = pb.finish() {
-        pm.stroke_path(&path, &asphalt, &Stroke { width: LANE_WIDTH * SCALE, ..Stroke::default() }, id, None);
+        pm.stroke_path(
+            &path,
+            &asphalt,
+            &Stroke {
+                width: LANE_WIDTH * SCALE,
+                ..Stroke::default()
+            },
+            id,
+            None,
+        );
     }
     // End of the merge zone.
     let end = to_px(Vec2::new(sim.scenario().road.merge_end, 0.0));
-    if let Some(r) = Rect::from_xywh(end.0 - 1.0, origin.1 - LANE_WIDTH / 2.0 * SCALE, 2.0, LANE_WIDTH * SCALE) {
+    if let Some(r) = Rect::from_xywh(
+        end.0 - 1.0,
+        origin.1 - LANE_WIDTH / 2.0 * SCALE,
+        2.0,
+        LANE_WIDTH * SCALE,
+    ) {
         pm.fill_rect(r, &paint([240, 240, 240]), id, None);
     }
 
@@ -65,8 +92,12 @@ pub fn render(sim: &Simulator) -> Vec<u8> {
     };
     let r_half = sim.scenario().filter.r_safe as f32 / 2.0 * SCALE;
     let len = sim.scenario().road.vehicle_length as f32;
-    let ring = Stroke { width: 1.5, ..Stroke::default() };
-    let vehicles = std::iter::once((sim.ego(), ego_colour)).chain(sim.others().iter().map(|v| (v, [225, 225, 225])));
+    let ring = Stroke {
+        width: 1.5,
+        ..Stroke::default()
+    };
+    let vehicles = std::iter::once((sim.ego(), ego_colour))
+        .chain(sim.others().iter().map(|v| (v, [225, 225, 225])));
     for (v, colour) in vehicles {
         let c = to_px(v.position(road));
         let t = v.tangent(road);
@@ -87,5 +118,8 @@ pub fn render(sim: &Simulator) -> Vec<u8> {
         }
     }
     // RGBA (premultiplied, all opaque here) to RGB.
-    pm.data().chunks_exact(4).flat_map(|px| [px[0], px[1], px[2]]).collect()
+    pm.data()
+        .chunks_exact(4)
+        .flat_map(|px| [px[0], px[1], px[2]])
+        .collect()
 }

@@ -24,7 +24,9 @@ pub struct Road {
 impl Road {
     pub fn new(ramp_angle_deg: f64) -> Self {
         let th = ramp_angle_deg.to_radians();
-        Road { ramp_dir: Vec2::new(th.cos(), th.sin()) }
+        Road {
+            ramp_dir: Vec2::new(th.cos(), th.sin()),
+        }
     }
 
     /// Unit tangent t(s) of `lane` at path coordinate `s`.
@@ -68,7 +70,10 @@ mod tests {
         assert!((p.x + 10.0 * 30f64.to_radians().cos()).abs() < 1e-12);
         assert!(p.y < 0.0 && (p.y + 5.0).abs() < 1e-12);
         assert_eq!(road.position(Lane::Ramp, 0.0, 0.0), Vec2::zeros());
-        assert_eq!(road.position(Lane::Ramp, 12.0, 0.0), road.position(Lane::Main, 12.0, 0.0));
+        assert_eq!(
+            road.position(Lane::Ramp, 12.0, 0.0),
+            road.position(Lane::Main, 12.0, 0.0)
+        );
         // The left normal of the main road points to +y.
         assert_eq!(road.position(Lane::Main, 3.0, 1.5), Vec2::new(3.0, 1.5));
     }

@@ -13,12 +13,30 @@ use crate::road::Lane;
 pub const EMBEDDED: &[(&str, &str)] = &[
     ("default", include_str!("../../../envs/default.toml")),
     ("random", include_str!("../../../envs/random.toml")),
-    ("validity", include_str!("../../../envs/paper/validity.toml")),
-    ("fixed_vs_adaptive", include_str!("../../../envs/paper/fixed_vs_adaptive.toml")),
-    ("alpha_behind", include_str!("../../../envs/paper/alpha_behind.toml")),
-    ("alpha_ahead", include_str!("../../../envs/paper/alpha_ahead.toml")),
-    ("two_vehicles_case1", include_str!("../../../envs/paper/two_vehicles_case1.toml")),
-    ("two_vehicles_case2", include_str!("../../../envs/paper/two_vehicles_case2.toml")),
+    (
+        "validity",
+        include_str!("../../../envs/paper/validity.toml"),
+    ),
+    (
+        "fixed_vs_adaptive",
+        include_str!("../../../envs/paper/fixed_vs_adaptive.toml"),
+    ),
+    (
+        "alpha_behind",
+        include_str!("../../../envs/paper/alpha_behind.toml"),
+    ),
+    (
+        "alpha_ahead",
+        include_str!("../../../envs/paper/alpha_ahead.toml"),
+    ),
+    (
+        "two_vehicles_case1",
+        include_str!("../../../envs/paper/two_vehicles_case1.toml"),
+    ),
+    (
+        "two_vehicles_case2",
+        include_str!("../../../envs/paper/two_vehicles_case2.toml"),
+    ),
 ];
 
 /// Road geometry and vehicle size.
@@ -37,7 +55,12 @@ pub struct RoadConfig {
 
 impl Default for RoadConfig {
     fn default() -> Self {
-        RoadConfig { ramp_angle_deg: 15.0, merge_end: 120.0, lane_keeping_tau: 1.0, vehicle_length: 5.0 }
+        RoadConfig {
+            ramp_angle_deg: 15.0,
+            merge_end: 120.0,
+            lane_keeping_tau: 1.0,
+            vehicle_length: 5.0,
+        }
     }
 }
 
@@ -51,7 +74,10 @@ pub struct NoiseConfig {
 
 impl Default for NoiseConfig {
     fn default() -> Self {
-        NoiseConfig { mean: [0.0, 0.0], cov: [[0.04, 0.0], [0.0, 0.04]] }
+        NoiseConfig {
+            mean: [0.0, 0.0],
+            cov: [[0.04, 0.0], [0.0, 0.04]],
+        }
     }
 }
 
@@ -79,7 +105,10 @@ impl Default for EgoConfig {
             v: 20.0,
             d: 0.0,
             u_nominal: 0.0,
-            noise: NoiseConfig { mean: [0.0, 0.0], cov: [[0.01, 0.0], [0.0, 0.01]] },
+            noise: NoiseConfig {
+                mean: [0.0, 0.0],
+                cov: [[0.01, 0.0], [0.0, 0.01]],
+            },
         }
     }
 }
@@ -100,7 +129,15 @@ pub struct VehicleConfig {
 
 impl Default for VehicleConfig {
     fn default() -> Self {
-        VehicleConfig { lane: Lane::Ramp, s: -50.0, v: 20.0, d: 0.0, driver: DriverKind::Constant, v_desired: 0.0, noise: NoiseConfig::default() }
+        VehicleConfig {
+            lane: Lane::Ramp,
+            s: -50.0,
+            v: 20.0,
+            d: 0.0,
+            driver: DriverKind::Constant,
+            v_desired: 0.0,
+            noise: NoiseConfig::default(),
+        }
     }
 }
 
@@ -201,7 +238,10 @@ impl Scenario {
             None => Err(Error::param(
                 "scenario",
                 format!("{name:?}"),
-                format!("one of {:?}, a path to a .toml file, or a dict", EMBEDDED.iter().map(|(n, _)| *n).collect::<Vec<_>>()),
+                format!(
+                    "one of {:?}, a path to a .toml file, or a dict",
+                    EMBEDDED.iter().map(|(n, _)| *n).collect::<Vec<_>>()
+                ),
             )),
         }
     }
@@ -219,20 +259,33 @@ impl Scenario {
         let r = &self.road;
         check_finite("road.ramp_angle_deg", r.ramp_angle_deg)?;
         if !(r.ramp_angle_deg > 0.0 && r.ramp_angle_deg < 90.0) {
-            return Err(Error::param("road.ramp_angle_deg", r.ramp_angle_deg, "0 < ramp_angle_deg < 90"));
+            return Err(Error::param(
+                "road.ramp_angle_deg",
+                r.ramp_angle_deg,
+                "0 < ramp_angle_deg < 90",
+            ));
         }
         check_finite("road.merge_end", r.merge_end)?;
         positive("road.lane_keeping_tau", r.lane_keeping_tau)?;
         positive("road.vehicle_length", r.vehicle_length)?;
         let idm = &self.idm;
-        for (f, x) in [("idm.a_max", idm.a_max), ("idm.b_comf", idm.b_comf), ("idm.delta", idm.delta), ("idm.b_max", idm.b_max)] {
+        for (f, x) in [
+            ("idm.a_max", idm.a_max),
+            ("idm.b_comf", idm.b_comf),
+            ("idm.delta", idm.delta),
+            ("idm.b_max", idm.b_max),
+        ] {
             positive(f, x)?;
         }
         for (f, x) in [("idm.headway", idm.headway), ("idm.s0", idm.s0)] {
             non_negative(f, x)?;
         }
         let e = &self.ego;
-        for (f, x) in [("ego.s", e.s), ("ego.d", e.d), ("ego.u_nominal", e.u_nominal)] {
+        for (f, x) in [
+            ("ego.s", e.s),
+            ("ego.d", e.d),
+            ("ego.u_nominal", e.u_nominal),
+        ] {
             check_finite(f, x)?;
         }
         non_negative("ego.v", e.v)?;
@@ -256,7 +309,11 @@ impl RandomConfig {
     fn validate(&self) -> Result<()> {
         let [n0, n1] = self.n_merging;
         if n0 > n1 || n1 > 16 {
-            return Err(Error::param("random.n_merging", format!("[{n0}, {n1}]"), "lo <= hi <= 16"));
+            return Err(Error::param(
+                "random.n_merging",
+                format!("[{n0}, {n1}]"),
+                "lo <= hi <= 16",
+            ));
         }
         for (f, [a, b]) in [
             ("random.ego_s", self.ego_s),
@@ -269,14 +326,28 @@ impl RandomConfig {
             ("random.lead_v", self.lead_v),
         ] {
             if !(a.is_finite() && b.is_finite() && a <= b) {
-                return Err(Error::param(f, format!("[{a}, {b}]"), "finite [lo, hi] with lo <= hi"));
+                return Err(Error::param(
+                    f,
+                    format!("[{a}, {b}]"),
+                    "finite [lo, hi] with lo <= hi",
+                ));
             }
         }
-        for (f, [a, _]) in [("random.ego_v", self.ego_v), ("random.merging_v", self.merging_v), ("random.noise_std", self.noise_std), ("random.lead_v", self.lead_v), ("random.gap", self.gap)] {
+        for (f, [a, _]) in [
+            ("random.ego_v", self.ego_v),
+            ("random.merging_v", self.merging_v),
+            ("random.noise_std", self.noise_std),
+            ("random.lead_v", self.lead_v),
+            ("random.gap", self.gap),
+        ] {
             non_negative(f, a)?;
         }
         if !(0.0..=1.0).contains(&self.lead_prob) {
-            return Err(Error::param("random.lead_prob", self.lead_prob, "0 <= lead_prob <= 1"));
+            return Err(Error::param(
+                "random.lead_prob",
+                self.lead_prob,
+                "0 <= lead_prob <= 1",
+            ));
         }
         if self.max_tries == 0 {
             return Err(Error::param("random.max_tries", 0, "max_tries >= 1"));
@@ -287,7 +358,11 @@ impl RandomConfig {
     /// Draws one start: the ego and the vehicles of a scenario.
     pub fn sample<R: Rng>(&self, rng: &mut R) -> (EgoConfig, Vec<VehicleConfig>) {
         let mut u = |[a, b]: [f64; 2]| if a < b { rng.random_range(a..b) } else { a };
-        let ego = EgoConfig { s: u(self.ego_s), v: u(self.ego_v), ..EgoConfig::default() };
+        let ego = EgoConfig {
+            s: u(self.ego_s),
+            v: u(self.ego_v),
+            ..EgoConfig::default()
+        };
         let n = rng.random_range(self.n_merging[0]..=self.n_merging[1]);
         let mut u = |[a, b]: [f64; 2]| if a < b { rng.random_range(a..b) } else { a };
         let speed = u(self.merging_v);
@@ -303,7 +378,10 @@ impl RandomConfig {
                 d: 0.0,
                 driver: self.driver,
                 v_desired: 0.0,
-                noise: NoiseConfig { mean: [0.0, 0.0], cov: [[std * std, 0.0], [0.0, std * std]] },
+                noise: NoiseConfig {
+                    mean: [0.0, 0.0],
+                    cov: [[std * std, 0.0], [0.0, std * std]],
+                },
             });
             s -= u(self.gap) + 5.0;
         }
@@ -325,19 +403,35 @@ impl RandomConfig {
 
 fn prefix(p: &str, e: Error) -> Error {
     match e {
-        Error::InvalidParam { field, value, expected } => Error::InvalidParam { field: format!("{p}.{field}"), value, expected },
+        Error::InvalidParam {
+            field,
+            value,
+            expected,
+        } => Error::InvalidParam {
+            field: format!("{p}.{field}"),
+            value,
+            expected,
+        },
         other => other,
     }
 }
 
 fn positive(field: &str, x: f64) -> Result<()> {
     check_finite(field, x)?;
-    if x > 0.0 { Ok(()) } else { Err(Error::param(field, x, format!("{field} > 0"))) }
+    if x > 0.0 {
+        Ok(())
+    } else {
+        Err(Error::param(field, x, format!("{field} > 0")))
+    }
 }
 
 fn non_negative(field: &str, x: f64) -> Result<()> {
     check_finite(field, x)?;
-    if x >= 0.0 { Ok(()) } else { Err(Error::param(field, x, format!("{field} >= 0"))) }
+    if x >= 0.0 {
+        Ok(())
+    } else {
+        Err(Error::param(field, x, format!("{field} >= 0")))
+    }
 }
 
 fn check_noise(field: &str, n: &NoiseConfig) -> Result<()> {

@@ -118,20 +118,32 @@ impl Simulator {
         if let Some(rc) = self.scenario.random {
             for _ in 0..rc.max_tries {
                 let (ego, vehicles) = rc.sample(&mut self.rng);
-                self.place(Vehicle::ego(&ego), vehicles.iter().map(Vehicle::from_config).collect());
+                self.place(
+                    Vehicle::ego(&ego),
+                    vehicles.iter().map(Vehicle::from_config).collect(),
+                );
                 if self.recoverable() {
                     break;
                 }
             }
         } else {
-            let vehicles = self.scenario.vehicles.iter().map(Vehicle::from_config).collect();
+            let vehicles = self
+                .scenario
+                .vehicles
+                .iter()
+                .map(Vehicle::from_config)
+                .collect();
             self.place(Vehicle::ego(&self.scenario.ego), vehicles);
         }
         self.last = StepRecord {
             min_distance: self.min_distance(),
             ego_s: self.ego.s,
             ego_v: self.ego.v,
-            filter: FilterStep { alpha: self.scenario.filter.alpha, feasible: true, ..FilterStep::default() },
+            filter: FilterStep {
+                alpha: self.scenario.filter.alpha,
+                feasible: true,
+                ..FilterStep::default()
+            },
             ..StepRecord::default()
         };
     }
@@ -145,7 +157,11 @@ impl Simulator {
     fn update_distances(&mut self) {
         let pe = self.ego.position(&self.road);
         self.distances.clear();
-        self.distances.extend(self.others.iter().map(|m| (pe - m.position(&self.road)).norm()));
+        self.distances.extend(
+            self.others
+                .iter()
+                .map(|m| (pe - m.position(&self.road)).norm()),
+        );
     }
 
     fn min_distance(&self) -> f64 {
@@ -166,7 +182,11 @@ impl Simulator {
         let ego = self.ego;
         let path_ok = self.others.iter().all(|m| {
             let gap = ego.s - m.s;
-            let (closing, brake) = if gap >= 0.0 { (m.v - ego.v, f.u_max) } else { (ego.v - m.v, -f.u_min) };
+            let (closing, brake) = if gap >= 0.0 {
+                (m.v - ego.v, f.u_max)
+            } else {
+                (ego.v - m.v, -f.u_min)
+            };
             gap.abs() - len - closing.max(0.0).powi(2) / (2.0 * brake) >= f.r_safe
         });
         if !path_ok {
@@ -176,7 +196,16 @@ impl Simulator {
         let ego = self.ego.agent(&self.road);
         let dir = self.ego.tangent(&self.road);
         let mut probe = self.filter.clone();
-        probe.filter(&FilterInput { ego: &ego, dir, others: &self.agents, u_nominal: 0.0, alpha_nominal: None }).alpha_min.is_finite()
+        probe
+            .filter(&FilterInput {
+                ego: &ego,
+                dir,
+                others: &self.agents,
+                u_nominal: 0.0,
+                alpha_nominal: None,
+            })
+            .alpha_min
+            .is_finite()
     }
 
     /// World-frame agents of the other vehicles; with `with_acc`, their current accelerations.
@@ -201,7 +230,13 @@ impl Simulator {
                 DriverKind::Idm => {
                     // The nearest vehicle ahead on this vehicle's path, the ego included.
                     let leader = std::iter::once(&self.ego)
-                        .chain(self.others.iter().enumerate().filter(|(j, _)| *j != i).map(|(_, o)| o))
+                        .chain(
+                            self.others
+                                .iter()
+                                .enumerate()
+                                .filter(|(j, _)| *j != i)
+                                .map(|(_, o)| o),
+                        )
                         .filter(|o| o.s > m.s && Road::shares_path(m.lane, o.lane, o.s))
                         .min_by(|a, b| a.s.total_cmp(&b.s))
                         .map(|o| (o.s - m.s - len, o.v));
@@ -239,10 +274,24 @@ impl Simulator {
         self.fill_agents(self.scenario.predict_others);
         let ego = self.ego.agent(&self.road);
         let dir = self.ego.tangent(&self.road);
-        let fs = self.filter.filter(&FilterInput { ego: &ego, dir, others: &self.agents, u_nominal, alpha_nominal });
+        let fs = self.filter.filter(&FilterInput {
+            ego: &ego,
+            dir,
+            others: &self.agents,
+            u_nominal,
+            alpha_nominal,
+        });
         let (dt, tau) = (self.dt(), self.scenario.road.lane_keeping_tau);
         let (v_lo, v_hi) = (self.scenario.filter.v_min, self.scenario.filter.v_max);
-        self.ego.advance(&self.road, fs.u, dt, v_lo.min(self.ego.v), v_hi.max(self.ego.v), tau, &mut self.rng);
+        self.ego.advance(
+            &self.road,
+            fs.u,
+            dt,
+            v_lo.min(self.ego.v),
+            v_hi.max(self.ego.v),
+            tau,
+            &mut self.rng,
+        );
         for (m, &a) in self.others.iter_mut().zip(&self.human_acc) {
             m.advance(&self.road, a, dt, 0.0, f64::INFINITY, tau, &mut self.rng);
         }
@@ -264,7 +313,11 @@ impl Simulator {
 
     /// Runs up to `steps` steps with ū from `policy` (called with the simulator before each
     /// step), stopping at the first error the policy returns or a non-finite ū.
-    pub fn rollout<E: From<Error>>(&mut self, mut policy: impl FnMut(&Simulator) -> std::result::Result<f64, E>, steps: usize) -> std::result::Result<Trajectory, E> {
+    pub fn rollout<E: From<Error>>(
+        &mut self,
+        mut policy: impl FnMut(&Simulator) -> std::result::Result<f64, E>,
+        steps: usize,
+    ) -> std::result::Result<Trajectory, E> {
         let mut tr = Trajectory::with_capacity(steps, self.others.len());
         tr.push_state(self, None);
         for _ in 0..steps {
@@ -308,7 +361,11 @@ pub struct Trajectory {
 
 impl Trajectory {
     fn with_capacity(steps: usize, n_others: usize) -> Self {
-        Trajectory { n_others, ..Default::default() }.reserve(steps + 1)
+        Trajectory {
+            n_others,
+            ..Default::default()
+        }
+        .reserve(steps + 1)
     }
 
     fn reserve(mut self, n: usize) -> Self {
@@ -350,13 +407,22 @@ impl Trajectory {
                 self.violation.push(r.violation);
             }
             None => {
-                for col in [&mut self.u_nominal, &mut self.u, &mut self.alpha, &mut self.alpha_min] {
+                for col in [
+                    &mut self.u_nominal,
+                    &mut self.u,
+                    &mut self.alpha,
+                    &mut self.alpha_min,
+                ] {
                     col.push(nan);
                 }
                 self.active.push(false);
                 self.feasible.push(true);
                 self.alpha_dt_exceeds.push(false);
-                let md = sim.distances().iter().copied().fold(f64::INFINITY, f64::min);
+                let md = sim
+                    .distances()
+                    .iter()
+                    .copied()
+                    .fold(f64::INFINITY, f64::min);
                 self.collision.push(md < sim.scenario().road.vehicle_length);
                 self.violation.push(md < sim.scenario().filter.r_safe);
             }

@@ -33,9 +33,27 @@ impl Vehicle {
         Self::build(c.lane, c.s, c.v, c.d, DriverKind::Constant, c.v, &c.noise)
     }
 
-    fn build(lane: Lane, s: f64, v: f64, d: f64, driver: DriverKind, v_desired: f64, n: &NoiseConfig) -> Self {
+    fn build(
+        lane: Lane,
+        s: f64,
+        v: f64,
+        d: f64,
+        driver: DriverKind,
+        v_desired: f64,
+        n: &NoiseConfig,
+    ) -> Self {
         let cov = Mat2::new(n.cov[0][0], n.cov[0][1], n.cov[1][0], n.cov[1][1]);
-        Vehicle { lane, s, v, d, driver, v_desired, noise_mean: Vec2::new(n.mean[0], n.mean[1]), noise_cov: cov, noise_chol: psd_cholesky(&cov) }
+        Vehicle {
+            lane,
+            s,
+            v,
+            d,
+            driver,
+            v_desired,
+            noise_mean: Vec2::new(n.mean[0], n.mean[1]),
+            noise_cov: cov,
+            noise_chol: psd_cholesky(&cov),
+        }
     }
 
     #[inline]
@@ -51,16 +69,35 @@ impl Vehicle {
     /// The vehicle as the filter sees it. The lateral lane-keeping drift is not part of the model.
     #[inline]
     pub fn agent(&self, road: &Road) -> Agent {
-        Agent { pos: self.position(road), vel: self.tangent(road) * self.v, noise_mean: self.noise_mean, noise_cov: self.noise_cov, acc: Vec2::zeros() }
+        Agent {
+            pos: self.position(road),
+            vel: self.tangent(road) * self.v,
+            noise_mean: self.noise_mean,
+            noise_cov: self.noise_cov,
+            acc: Vec2::zeros(),
+        }
     }
 
     /// One step: v⁺ = clamp(v + a·Δt, v_lo, v_hi), ε ~ N(ε̂, Σ), s⁺ = s + (v⁺ + εᵀt)·Δt,
     /// d⁺ = d + (εᵀn)·Δt − (d/τ)·Δt. Always draws two normals, so streams stay aligned.
     #[inline]
-    pub fn advance<R: Rng>(&mut self, road: &Road, a: f64, dt: f64, v_lo: f64, v_hi: f64, tau: f64, rng: &mut R) {
+    #[allow(clippy::too_many_arguments)] // the step's physical parameters, all scalars
+    pub fn advance<R: Rng>(
+        &mut self,
+        road: &Road,
+        a: f64,
+        dt: f64,
+        v_lo: f64,
+        v_hi: f64,
+        tau: f64,
+        rng: &mut R,
+    ) {
         let xi = Vec2::new(rng.sample(StandardNormal), rng.sample(StandardNormal));
         let eps = self.noise_mean + self.noise_chol * xi;
-        let (t, n) = (road.tangent(self.lane, self.s), road.normal(self.lane, self.s));
+        let (t, n) = (
+            road.tangent(self.lane, self.s),
+            road.normal(self.lane, self.s),
+        );
         self.v = (self.v + a * dt).clamp(v_lo, v_hi);
         self.s += (self.v + eps.dot(&t)) * dt;
         self.d += (eps.dot(&n) - self.d / tau) * dt;
@@ -81,7 +118,12 @@ mod tests {
 
     #[test]
     fn cholesky_reproduces_psd_matrices() {
-        for m in [Mat2::new(4.0, 1.0, 1.0, 3.0), Mat2::new(0.0, 0.0, 0.0, 2.0), Mat2::new(1.0, 1.0, 1.0, 1.0), Mat2::zeros()] {
+        for m in [
+            Mat2::new(4.0, 1.0, 1.0, 3.0),
+            Mat2::new(0.0, 0.0, 0.0, 2.0),
+            Mat2::new(1.0, 1.0, 1.0, 1.0),
+            Mat2::zeros(),
+        ] {
             let l = psd_cholesky(&m);
             assert!((l * l.transpose() - m).norm() < 1e-12, "{m}");
         }

@@ -6,28 +6,38 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyString};
 use serde::de::DeserializeOwned;
 
-use safemerge_core as core;
 use core::{Mat2, Vec2};
+use safemerge_core as core;
 
 fn repr(obj: &Bound<'_, PyAny>) -> String {
-    obj.repr().map(|r| r.to_string()).unwrap_or_else(|_| "<unrepresentable>".into())
+    obj.repr()
+        .map(|r| r.to_string())
+        .unwrap_or_else(|_| "<unrepresentable>".into())
 }
 
 /// Any array-like of numbers as (values, shape).
 fn array(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<(Vec<f64>, Vec<usize>)> {
-    let a: PyArrayLikeDyn<'_, f64, AllowTypeChange> = obj
-        .extract()
-        .map_err(|_| PyValueError::new_err(format!("invalid value for `{name}`: {} (expected an array of numbers)", repr(obj))))?;
+    let a: PyArrayLikeDyn<'_, f64, AllowTypeChange> = obj.extract().map_err(|_| {
+        PyValueError::new_err(format!(
+            "invalid value for `{name}`: {} (expected an array of numbers)",
+            repr(obj)
+        ))
+    })?;
     let shape = a.shape().to_vec();
     let values: Vec<f64> = a.as_array().iter().copied().collect();
     if let Some(i) = values.iter().position(|x| !x.is_finite()) {
-        return Err(PyValueError::new_err(format!("invalid value for `{name}`: element {i} is {} (expected finite numbers)", values[i])));
+        return Err(PyValueError::new_err(format!(
+            "invalid value for `{name}`: element {i} is {} (expected finite numbers)",
+            values[i]
+        )));
     }
     Ok((values, shape))
 }
 
 fn shape_err(name: &str, got: &[usize], expected: &str) -> PyErr {
-    PyValueError::new_err(format!("wrong shape for `{name}`: got {got:?}, expected {expected}"))
+    PyValueError::new_err(format!(
+        "wrong shape for `{name}`: got {got:?}, expected {expected}"
+    ))
 }
 
 pub fn vec2(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<Vec2> {
@@ -40,9 +50,12 @@ pub fn vec2(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<Vec2> {
 
 /// A flat vector of any length (actions).
 pub fn flat(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
-    let a: PyArrayLikeDyn<'_, f64, AllowTypeChange> = obj
-        .extract()
-        .map_err(|_| PyValueError::new_err(format!("invalid value for `{name}`: {} (expected an array of numbers)", repr(obj))))?;
+    let a: PyArrayLikeDyn<'_, f64, AllowTypeChange> = obj.extract().map_err(|_| {
+        PyValueError::new_err(format!(
+            "invalid value for `{name}`: {} (expected an array of numbers)",
+            repr(obj)
+        ))
+    })?;
     Ok(a.as_array().iter().copied().collect())
 }
 
@@ -65,7 +78,13 @@ pub fn rows2(name: &str, obj: &Bound<'_, PyAny>, m: Option<usize>) -> PyResult<V
     let rows = match s.as_slice() {
         [0] => 0,
         [r, 2] => *r,
-        _ => return Err(shape_err(name, &s, &m.map_or("(M, 2)".into(), |m| format!("({m}, 2)")))),
+        _ => {
+            return Err(shape_err(
+                name,
+                &s,
+                &m.map_or("(M, 2)".into(), |m| format!("({m}, 2)")),
+            ))
+        }
     };
     if let Some(m) = m {
         if rows != m {
@@ -82,7 +101,10 @@ pub fn mats2(name: &str, obj: &Bound<'_, PyAny>, m: usize) -> PyResult<Vec<Mat2>
     if !ok {
         return Err(shape_err(name, &s, &format!("({m}, 2, 2)")));
     }
-    v.chunks(4).enumerate().map(|(i, c)| cov_of(&format!("{name}[{i}]"), c)).collect()
+    v.chunks(4)
+        .enumerate()
+        .map(|(i, c)| cov_of(&format!("{name}[{i}]"), c))
+        .collect()
 }
 
 /// Deserializes a dict into a core config, reporting the path of a bad field.
@@ -90,7 +112,11 @@ pub fn from_py<T: DeserializeOwned>(name: &str, obj: &Bound<'_, PyAny>) -> PyRes
     let mut de = pythonize::Depythonizer::from_object(obj);
     serde_path_to_error::deserialize(&mut de).map_err(|e| {
         let path = e.path().to_string();
-        let field = if path == "." || path.is_empty() { name.to_string() } else { format!("{name}.{path}") };
+        let field = if path == "." || path.is_empty() {
+            name.to_string()
+        } else {
+            format!("{name}.{path}")
+        };
         PyValueError::new_err(format!("invalid value for `{field}`: {}", e.inner()))
     })
 }
@@ -107,12 +133,19 @@ pub fn scenario_from_py(obj: &Bound<'_, PyAny>) -> PyResult<core::Scenario> {
     } else if obj.hasattr("__fspath__")? {
         obj.call_method0("__fspath__")?.extract()?
     } else {
-        return Err(PyValueError::new_err(format!("invalid value for `scenario`: {} (expected a name, a path or a dict)", repr(obj))));
+        return Err(PyValueError::new_err(format!(
+            "invalid value for `scenario`: {} (expected a name, a path or a dict)",
+            repr(obj)
+        )));
     };
     let path = std::path::Path::new(&text);
     if text.ends_with(".toml") || path.is_file() {
-        let body = std::fs::read_to_string(path).map_err(|e| PyValueError::new_err(format!("invalid value for `scenario`: {text:?} ({e})")))?;
-        core::Scenario::from_toml(&body).map_err(|e| PyValueError::new_err(format!("invalid value for `scenario` ({text}): {e}")))
+        let body = std::fs::read_to_string(path).map_err(|e| {
+            PyValueError::new_err(format!("invalid value for `scenario`: {text:?} ({e})"))
+        })?;
+        core::Scenario::from_toml(&body).map_err(|e| {
+            PyValueError::new_err(format!("invalid value for `scenario` ({text}): {e}"))
+        })
     } else {
         core::Scenario::named(&text).map_err(super::py_err)
     }

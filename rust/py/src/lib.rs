@@ -5,8 +5,8 @@ use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyString};
 
-use safemerge_core as core;
 use core::{Agent, Mat2, Vec2};
+use safemerge_core as core;
 
 mod convert;
 use convert::*;
@@ -47,7 +47,11 @@ impl FilterResult {
     fn __repr__(&self, py: Python<'_>) -> String {
         format!(
             "FilterResult(u={}, alpha={}, alpha_min={}, feasible={}, active={})",
-            self.u.bind(py).repr().map(|r| r.to_string()).unwrap_or_default(),
+            self.u
+                .bind(py)
+                .repr()
+                .map(|r| r.to_string())
+                .unwrap_or_default(),
             self.alpha,
             self.alpha_min,
             self.feasible,
@@ -62,8 +66,15 @@ pub struct PySafetyFilter {
 }
 
 /// Per-vehicle arrays of a filter call.
-fn term_arrays(py: Python<'_>, terms: &[core::PairTerm], alpha: f64, lo: f64, hi: f64) -> [Py<PyArray1<f64>>; 5] {
-    let col = |f: &dyn Fn(&core::PairTerm) -> f64| PyArray1::from_iter(py, terms.iter().map(f)).unbind();
+fn term_arrays(
+    py: Python<'_>,
+    terms: &[core::PairTerm],
+    alpha: f64,
+    lo: f64,
+    hi: f64,
+) -> [Py<PyArray1<f64>>; 5] {
+    let col =
+        |f: &dyn Fn(&core::PairTerm) -> f64| PyArray1::from_iter(py, terms.iter().map(f)).unbind();
     [
         col(&|t| t.a),
         col(&|t| t.b(alpha)),
@@ -78,7 +89,18 @@ impl PySafetyFilter {
     #[new]
     #[pyo3(signature = (r_safe=8.0, eta=0.99, dt=0.1, u_min=-5.0, u_max=3.0, alpha=1.0, mode="adaptive", chance="exact", v_min=0.0, v_max=40.0))]
     #[allow(clippy::too_many_arguments)]
-    fn new(r_safe: f64, eta: f64, dt: f64, u_min: f64, u_max: f64, alpha: f64, mode: &str, chance: &str, v_min: f64, v_max: f64) -> PyResult<Self> {
+    fn new(
+        r_safe: f64,
+        eta: f64,
+        dt: f64,
+        u_min: f64,
+        u_max: f64,
+        alpha: f64,
+        mode: &str,
+        chance: &str,
+        v_min: f64,
+        v_max: f64,
+    ) -> PyResult<Self> {
         let cfg = core::FilterConfig {
             r_safe,
             eta,
@@ -91,7 +113,9 @@ impl PySafetyFilter {
             v_min,
             v_max,
         };
-        Ok(PySafetyFilter { inner: core::SafetyFilter::new(cfg).map_err(py_err)? })
+        Ok(PySafetyFilter {
+            inner: core::SafetyFilter::new(cfg).map_err(py_err)?,
+        })
     }
 
     /// The 1-D filter (u_e = a·t_e). See the package docs for shapes.
@@ -113,15 +137,34 @@ impl PySafetyFilter {
         others_acc: Option<&Bound<'_, PyAny>>,
         alpha_nominal: Option<f64>,
     ) -> PyResult<FilterResult> {
-        let (ego, others) = agents(ego_pos, ego_vel, others_pos, others_vel, ego_noise_mean, ego_noise_cov, others_noise_mean, others_noise_cov, others_acc)?;
+        let (ego, others) = agents(
+            ego_pos,
+            ego_vel,
+            others_pos,
+            others_vel,
+            ego_noise_mean,
+            ego_noise_cov,
+            others_noise_mean,
+            others_noise_cov,
+            others_acc,
+        )?;
         let dir = vec2("ego_dir", ego_dir)?;
         let norm = dir.norm();
         if !(norm > 1e-12) {
-            return Err(PyValueError::new_err(format!("invalid value for `ego_dir`: [{}, {}] (expected a non-zero vector)", dir.x, dir.y)));
+            return Err(PyValueError::new_err(format!(
+                "invalid value for `ego_dir`: [{}, {}] (expected a non-zero vector)",
+                dir.x, dir.y
+            )));
         }
         check_scalar("u_nominal", u_nominal)?;
         check_alpha(alpha_nominal)?;
-        let step = self.inner.filter(&core::FilterInput { ego: &ego, dir: dir / norm, others: &others, u_nominal, alpha_nominal });
+        let step = self.inner.filter(&core::FilterInput {
+            ego: &ego,
+            dir: dir / norm,
+            others: &others,
+            u_nominal,
+            alpha_nominal,
+        });
         let [a, b, h, fea, act] = term_arrays(py, self.inner.terms(), step.alpha, step.lo, step.hi);
         Ok(FilterResult {
             u: step.u.into_pyobject(py)?.into_any().unbind(),
@@ -159,14 +202,29 @@ impl PySafetyFilter {
         others_acc: Option<&Bound<'_, PyAny>>,
         alpha_nominal: Option<f64>,
     ) -> PyResult<FilterResult> {
-        let (ego, others) = agents(ego_pos, ego_vel, others_pos, others_vel, ego_noise_mean, ego_noise_cov, others_noise_mean, others_noise_cov, others_acc)?;
+        let (ego, others) = agents(
+            ego_pos,
+            ego_vel,
+            others_pos,
+            others_vel,
+            ego_noise_mean,
+            ego_noise_cov,
+            others_noise_mean,
+            others_noise_cov,
+            others_acc,
+        )?;
         let u_nom = vec2("u_nominal", u_nominal)?;
         check_alpha(alpha_nominal)?;
-        let step = self.inner.filter_planar(&ego, &others, u_nom, alpha_nominal).map_err(py_err)?;
+        let step = self
+            .inner
+            .filter_planar(&ego, &others, u_nom, alpha_nominal)
+            .map_err(py_err)?;
         let (lo, hi) = (self.inner.config().u_min, self.inner.config().u_max);
         let [a, b, h, fea, act] = term_arrays(py, self.inner.terms(), step.alpha, lo, hi);
         Ok(FilterResult {
-            u: PyArray1::from_slice(py, &[step.u.x, step.u.y]).into_any().unbind(),
+            u: PyArray1::from_slice(py, &[step.u.x, step.u.y])
+                .into_any()
+                .unbind(),
             alpha: step.alpha,
             alpha_min: step.alpha_min,
             feasible: step.feasible,
@@ -189,7 +247,8 @@ impl PySafetyFilter {
 
     /// The configuration as a dict.
     fn config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        pythonize::pythonize(py, self.inner.config()).map_err(|e| PyValueError::new_err(e.to_string()))
+        pythonize::pythonize(py, self.inner.config())
+            .map_err(|e| PyValueError::new_err(e.to_string()))
     }
 
     #[getter]
@@ -233,7 +292,11 @@ fn check_alpha(alpha: Option<f64>) -> PyResult<()> {
     if let Some(a) = alpha {
         check_scalar("alpha_nominal", a)?;
         if a < 0.0 {
-            return Err(py_err(core::Error::param("alpha_nominal", a, "alpha_nominal >= 0")));
+            return Err(py_err(core::Error::param(
+                "alpha_nominal",
+                a,
+                "alpha_nominal >= 0",
+            )));
         }
     }
     Ok(())
@@ -261,9 +324,15 @@ fn agents(
     let pos = rows2("others_pos", others_pos, None)?;
     let m = pos.len();
     let vel = rows2("others_vel", others_vel, Some(m))?;
-    let mean = others_noise_mean.map(|x| rows2("others_noise_mean", x, Some(m))).transpose()?;
-    let cov = others_noise_cov.map(|x| mats2("others_noise_cov", x, m)).transpose()?;
-    let acc = others_acc.map(|x| rows2("others_acc", x, Some(m))).transpose()?;
+    let mean = others_noise_mean
+        .map(|x| rows2("others_noise_mean", x, Some(m)))
+        .transpose()?;
+    let cov = others_noise_cov
+        .map(|x| mats2("others_noise_cov", x, m))
+        .transpose()?;
+    let acc = others_acc
+        .map(|x| rows2("others_acc", x, Some(m)))
+        .transpose()?;
     let others = (0..m)
         .map(|i| Agent {
             pos: pos[i],
@@ -284,7 +353,11 @@ pub struct PySimulator {
     inner: core::Simulator,
 }
 
-fn record_dict<'py>(py: Python<'py>, sim: &core::Simulator, r: &core::StepRecord) -> PyResult<Bound<'py, PyDict>> {
+fn record_dict<'py>(
+    py: Python<'py>,
+    sim: &core::Simulator,
+    r: &core::StepRecord,
+) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     d.set_item("time", r.time)?;
     d.set_item("u_nominal", r.u_nominal)?;
@@ -321,13 +394,20 @@ impl PySimulator {
     /// replaces the scenario's filter settings.
     #[new]
     #[pyo3(signature = (scenario=None, filter=None, seed=0))]
-    fn new(py: Python<'_>, scenario: Option<&Bound<'_, PyAny>>, filter: Option<PyRef<'_, PySafetyFilter>>, seed: u64) -> PyResult<Self> {
+    fn new(
+        py: Python<'_>,
+        scenario: Option<&Bound<'_, PyAny>>,
+        filter: Option<PyRef<'_, PySafetyFilter>>,
+        seed: u64,
+    ) -> PyResult<Self> {
         let scn = match scenario {
             Some(s) => scenario_from_py(s)?,
             None => scenario_from_py(PyString::new(py, "default").as_any())?,
         };
         let f = filter.map(|f| *f.inner.config());
-        Ok(PySimulator { inner: core::Simulator::new(scn, f, seed).map_err(py_err)? })
+        Ok(PySimulator {
+            inner: core::Simulator::new(scn, f, seed).map_err(py_err)?,
+        })
     }
 
     /// Starts an episode; returns the state as a dict.
@@ -340,7 +420,12 @@ impl PySimulator {
 
     /// One step with nominal acceleration ū (and optionally ᾱ); returns the step record.
     #[pyo3(signature = (u_nominal, alpha_nominal=None))]
-    fn step<'py>(&mut self, py: Python<'py>, u_nominal: f64, alpha_nominal: Option<f64>) -> PyResult<Bound<'py, PyDict>> {
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        u_nominal: f64,
+        alpha_nominal: Option<f64>,
+    ) -> PyResult<Bound<'py, PyDict>> {
         let rec = self.inner.step(u_nominal, alpha_nominal).map_err(py_err)?;
         record_dict(py, &self.inner, &rec)
     }
@@ -348,27 +433,39 @@ impl PySimulator {
     /// Runs `steps` steps. `policy`: a number (constant ū), None (the scenario's `ego.u_nominal`),
     /// or a callable taking the state dict and returning ū. Returns a dict of arrays.
     #[pyo3(signature = (policy=None, steps=None))]
-    fn rollout<'py>(&mut self, py: Python<'py>, policy: Option<&Bound<'py, PyAny>>, steps: Option<usize>) -> PyResult<Bound<'py, PyDict>> {
+    fn rollout<'py>(
+        &mut self,
+        py: Python<'py>,
+        policy: Option<&Bound<'py, PyAny>>,
+        steps: Option<usize>,
+    ) -> PyResult<Bound<'py, PyDict>> {
         let steps = steps.unwrap_or(self.inner.scenario().steps);
         let constant = match policy {
             None => Some(self.inner.scenario_u_nominal()),
-            Some(p) if !p.is_callable() => Some(p.extract::<f64>().map_err(|_| PyValueError::new_err(format!("invalid value for `policy`: {} (expected a number, None or a callable)", p.repr().map(|r| r.to_string()).unwrap_or_default())))?),
+            Some(p) if !p.is_callable() => Some(p.extract::<f64>().map_err(|_| {
+                PyValueError::new_err(format!(
+                    "invalid value for `policy`: {} (expected a number, None or a callable)",
+                    p.repr().map(|r| r.to_string()).unwrap_or_default()
+                ))
+            })?),
             Some(_) => None,
         };
-        let tr = self.inner.rollout(
-            |sim| -> Result<f64, WrappedErr> {
-                match (constant, policy) {
-                    (Some(u), _) => Ok(u),
-                    (None, Some(p)) => {
-                        let state = record_dict(py, sim, sim.last())?;
-                        Ok(p.call1((state,))?.extract::<f64>()?)
+        let tr = self
+            .inner
+            .rollout(
+                |sim| -> Result<f64, WrappedErr> {
+                    match (constant, policy) {
+                        (Some(u), _) => Ok(u),
+                        (None, Some(p)) => {
+                            let state = record_dict(py, sim, sim.last())?;
+                            Ok(p.call1((state,))?.extract::<f64>()?)
+                        }
+                        (None, None) => Ok(0.0), // not reached: `constant` is set whenever policy is None
                     }
-                    (None, None) => Ok(0.0), // not reached: `constant` is set whenever policy is None
-                }
-            },
-            steps,
-        )
-        .map_err(|e| e.0)?;
+                },
+                steps,
+            )
+            .map_err(|e| e.0)?;
         trajectory_dict(py, &tr)
     }
 
@@ -400,11 +497,25 @@ fn trajectory_dict<'py>(py: Python<'py>, tr: &core::Trajectory) -> PyResult<Boun
     let d = PyDict::new(py);
     let (n, m) = (tr.len(), tr.n_others);
     d.set_item("time", PyArray1::from_slice(py, &tr.time))?;
-    d.set_item("positions", PyArray1::from_slice(py, &tr.positions).reshape([n, m + 1, 2])?)?;
-    d.set_item("velocities", PyArray1::from_slice(py, &tr.velocities).reshape([n, m + 1, 2])?)?;
-    d.set_item("distances", PyArray1::from_slice(py, &tr.distances).reshape([n, m])?)?;
+    d.set_item(
+        "positions",
+        PyArray1::from_slice(py, &tr.positions).reshape([n, m + 1, 2])?,
+    )?;
+    d.set_item(
+        "velocities",
+        PyArray1::from_slice(py, &tr.velocities).reshape([n, m + 1, 2])?,
+    )?;
+    d.set_item(
+        "distances",
+        PyArray1::from_slice(py, &tr.distances).reshape([n, m])?,
+    )?;
     d.set_item("h", PyArray1::from_slice(py, &tr.h).reshape([n, m])?)?;
-    for (k, v) in [("u_nominal", &tr.u_nominal), ("u", &tr.u), ("alpha", &tr.alpha), ("alpha_min", &tr.alpha_min)] {
+    for (k, v) in [
+        ("u_nominal", &tr.u_nominal),
+        ("u", &tr.u),
+        ("alpha", &tr.alpha),
+        ("alpha_min", &tr.alpha_min),
+    ] {
         d.set_item(k, PyArray1::from_slice(py, v))?;
     }
     for (k, v) in [
@@ -422,7 +533,11 @@ fn trajectory_dict<'py>(py: Python<'py>, tr: &core::Trajectory) -> PyResult<Boun
 // ---------------------------------------------------------------------------------------------
 // Envs
 
-fn env_parts(scenario: &Bound<'_, PyAny>, filter: Option<&Bound<'_, PyAny>>, env: Option<&Bound<'_, PyAny>>) -> PyResult<(core::Scenario, core::FilterConfig, core::EnvConfig)> {
+fn env_parts(
+    scenario: &Bound<'_, PyAny>,
+    filter: Option<&Bound<'_, PyAny>>,
+    env: Option<&Bound<'_, PyAny>>,
+) -> PyResult<(core::Scenario, core::FilterConfig, core::EnvConfig)> {
     let scn = scenario_from_py(scenario)?;
     let overrides: core::FilterOverrides = match filter {
         Some(f) => from_py("filter", f)?,
@@ -466,7 +581,12 @@ impl PyMergeEnv {
     /// EnvConfig fields (action, alpha_range, k_nearest, reward).
     #[new]
     #[pyo3(signature = (scenario, filter=None, env=None, seed=0))]
-    fn new(scenario: &Bound<'_, PyAny>, filter: Option<&Bound<'_, PyAny>>, env: Option<&Bound<'_, PyAny>>, seed: u64) -> PyResult<Self> {
+    fn new(
+        scenario: &Bound<'_, PyAny>,
+        filter: Option<&Bound<'_, PyAny>>,
+        env: Option<&Bound<'_, PyAny>>,
+        seed: u64,
+    ) -> PyResult<Self> {
         let (scn, f, e) = env_parts(scenario, filter, env)?;
         let inner = core::MergeEnv::new(scn, Some(f), e, seed).map_err(py_err)?;
         let obs = vec![0.0; inner.obs_dim()];
@@ -481,16 +601,36 @@ impl PyMergeEnv {
 
     /// Returns (obs, reward, terminated, truncated, info). A non-finite action raises and leaves
     /// the env as it was.
-    fn step<'py>(&mut self, py: Python<'py>, action: &Bound<'py, PyAny>) -> PyResult<(Bound<'py, PyArray1<f32>>, f64, bool, bool, Bound<'py, PyDict>)> {
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        action: &Bound<'py, PyAny>,
+    ) -> PyResult<(
+        Bound<'py, PyArray1<f32>>,
+        f64,
+        bool,
+        bool,
+        Bound<'py, PyDict>,
+    )> {
         let a = flat("action", action)?;
         let tr = self.inner.step(&a, &mut self.obs).map_err(py_err)?;
-        Ok((PyArray1::from_slice(py, &self.obs), tr.reward, tr.terminated, tr.truncated, info_dict(py, &tr.info)?))
+        Ok((
+            PyArray1::from_slice(py, &self.obs),
+            tr.reward,
+            tr.terminated,
+            tr.truncated,
+            info_dict(py, &tr.info)?,
+        ))
     }
 
     /// A top-down RGB picture of the current state, shape (H, W, 3), uint8.
     fn render<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, numpy::PyArray3<u8>>> {
         let img = core::render::render(self.inner.sim());
-        PyArray1::from_vec(py, img).reshape([core::render::HEIGHT as usize, core::render::WIDTH as usize, 3])
+        PyArray1::from_vec(py, img).reshape([
+            core::render::HEIGHT as usize,
+            core::render::WIDTH as usize,
+            3,
+        ])
     }
 
     /// The current state as a simulator record dict (positions, distances, …).
@@ -521,7 +661,8 @@ impl PyMergeEnv {
     }
     /// The filter settings in force, as a dict.
     fn filter_config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        pythonize::pythonize(py, self.inner.sim().filter().config()).map_err(|e| PyValueError::new_err(e.to_string()))
+        pythonize::pythonize(py, self.inner.sim().filter().config())
+            .map_err(|e| PyValueError::new_err(e.to_string()))
     }
 }
 
@@ -543,7 +684,14 @@ impl PyBatchEnv {
     /// `autoreset`: "next_step" (Gymnasium's default) or "same_step" (SB3).
     #[new]
     #[pyo3(signature = (num_envs, scenario, filter=None, env=None, seed=0, autoreset="next_step"))]
-    fn new(num_envs: usize, scenario: &Bound<'_, PyAny>, filter: Option<&Bound<'_, PyAny>>, env: Option<&Bound<'_, PyAny>>, seed: u64, autoreset: &str) -> PyResult<Self> {
+    fn new(
+        num_envs: usize,
+        scenario: &Bound<'_, PyAny>,
+        filter: Option<&Bound<'_, PyAny>>,
+        env: Option<&Bound<'_, PyAny>>,
+        seed: u64,
+        autoreset: &str,
+    ) -> PyResult<Self> {
         let mode = match autoreset {
             "next_step" => core::Autoreset::NextStep,
             "same_step" => core::Autoreset::SameStep,
@@ -566,15 +714,27 @@ impl PyBatchEnv {
 
     /// Resets all envs (env i with seed + i), or only those in `mask`. Returns obs (N, obs_dim).
     #[pyo3(signature = (seed=None, mask=None))]
-    fn reset<'py>(&mut self, py: Python<'py>, seed: Option<u64>, mask: Option<&Bound<'py, PyAny>>) -> PyResult<Bound<'py, PyArray2<f32>>> {
+    fn reset<'py>(
+        &mut self,
+        py: Python<'py>,
+        seed: Option<u64>,
+        mask: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<Bound<'py, PyArray2<f32>>> {
         match mask {
             None => {
                 let (inner, obs) = (&mut self.inner, &mut self.obs);
-                py.allow_threads(|| inner.reset(seed, obs)).map_err(py_err)?;
+                py.allow_threads(|| inner.reset(seed, obs))
+                    .map_err(py_err)?;
             }
             Some(m) => {
-                let m: Vec<bool> = m.extract().map_err(|_| PyValueError::new_err("invalid value for `reset_mask`: expected a sequence of bools"))?;
-                self.inner.reset_masked(seed, &m, &mut self.obs).map_err(py_err)?;
+                let m: Vec<bool> = m.extract().map_err(|_| {
+                    PyValueError::new_err(
+                        "invalid value for `reset_mask`: expected a sequence of bools",
+                    )
+                })?;
+                self.inner
+                    .reset_masked(seed, &m, &mut self.obs)
+                    .map_err(py_err)?;
             }
         }
         self.obs_array(py)
@@ -587,11 +747,39 @@ impl PyBatchEnv {
         &mut self,
         py: Python<'py>,
         actions: &Bound<'py, PyAny>,
-    ) -> PyResult<(Bound<'py, PyArray2<f32>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<bool>>, Bound<'py, PyArray1<bool>>, Bound<'py, PyArray2<f32>>, Bound<'py, PyArray1<bool>>, Bound<'py, PyDict>)> {
+    ) -> PyResult<(
+        Bound<'py, PyArray2<f32>>,
+        Bound<'py, PyArray1<f64>>,
+        Bound<'py, PyArray1<bool>>,
+        Bound<'py, PyArray1<bool>>,
+        Bound<'py, PyArray2<f32>>,
+        Bound<'py, PyArray1<bool>>,
+        Bound<'py, PyDict>,
+    )> {
         let a = flat("actions", actions)?;
-        let PyBatchEnv { inner, obs, final_obs, reward, terminated, truncated, reset_flag, info } = self;
+        let PyBatchEnv {
+            inner,
+            obs,
+            final_obs,
+            reward,
+            terminated,
+            truncated,
+            reset_flag,
+            info,
+        } = self;
         py.allow_threads(|| {
-            inner.step(&a, core::BatchOut { obs, reward, terminated, truncated, final_obs, reset_flag, info })
+            inner.step(
+                &a,
+                core::BatchOut {
+                    obs,
+                    reward,
+                    terminated,
+                    truncated,
+                    final_obs,
+                    reset_flag,
+                    info,
+                },
+            )
         })
         .map_err(py_err)?;
         let (n, d) = (self.inner.len(), self.inner.obs_dim());
@@ -609,8 +797,15 @@ impl PyBatchEnv {
 
     /// Resets env `index` alone with its own seed.
     #[pyo3(signature = (index, seed=None))]
-    fn reset_env<'py>(&mut self, py: Python<'py>, index: usize, seed: Option<u64>) -> PyResult<Bound<'py, PyArray2<f32>>> {
-        self.inner.reset_env(index, seed, &mut self.obs).map_err(py_err)?;
+    fn reset_env<'py>(
+        &mut self,
+        py: Python<'py>,
+        index: usize,
+        seed: Option<u64>,
+    ) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        self.inner
+            .reset_env(index, seed, &mut self.obs)
+            .map_err(py_err)?;
         self.obs_array(py)
     }
 
@@ -666,7 +861,10 @@ fn scenario_names() -> Vec<&'static str> {
 
 /// A scenario (name, path or dict), validated, as a dict with every default filled in.
 #[pyfunction]
-fn load_scenario<'py>(py: Python<'py>, scenario: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+fn load_scenario<'py>(
+    py: Python<'py>,
+    scenario: &Bound<'py, PyAny>,
+) -> PyResult<Bound<'py, PyAny>> {
     let s = scenario_from_py(scenario)?;
     pythonize::pythonize(py, &s).map_err(|e| PyValueError::new_err(e.to_string()))
 }

@@ -1,0 +1,132 @@
+"""Type stubs of the Rust extension module safemerge._core."""
+
+import os
+from typing import Any, Callable, Optional, Sequence, Union
+
+import numpy as np
+import numpy.typing as npt
+
+ArrayLike = npt.ArrayLike
+Scenario = Union[str, "os.PathLike[str]", dict]
+
+__version__: str
+
+class FilterResult:
+    u: Union[float, npt.NDArray[np.float64]]
+    alpha: float
+    alpha_min: float
+    feasible: bool
+    active: bool
+    alpha_dt_exceeds: bool
+    lo: float
+    hi: float
+    a: npt.NDArray[np.float64]
+    b: npt.NDArray[np.float64]
+    h: npt.NDArray[np.float64]
+    alpha_feasible: npt.NDArray[np.float64]
+    alpha_active: npt.NDArray[np.float64]
+
+class SafetyFilter:
+    mode: str
+    chance: str
+    def __init__(
+        self,
+        r_safe: float = 8.0,
+        eta: float = 0.99,
+        dt: float = 0.1,
+        u_min: float = -5.0,
+        u_max: float = 3.0,
+        alpha: float = 1.0,
+        mode: str = "adaptive",
+        chance: str = "exact",
+        v_min: float = 0.0,
+        v_max: float = 40.0,
+    ) -> None: ...
+    def filter(
+        self,
+        ego_pos: ArrayLike,
+        ego_vel: ArrayLike,
+        ego_dir: ArrayLike,
+        others_pos: ArrayLike,
+        others_vel: ArrayLike,
+        u_nominal: float,
+        ego_noise_mean: Optional[ArrayLike] = None,
+        ego_noise_cov: Optional[ArrayLike] = None,
+        others_noise_mean: Optional[ArrayLike] = None,
+        others_noise_cov: Optional[ArrayLike] = None,
+        others_acc: Optional[ArrayLike] = None,
+        alpha_nominal: Optional[float] = None,
+    ) -> FilterResult: ...
+    def filter_planar(
+        self,
+        ego_pos: ArrayLike,
+        ego_vel: ArrayLike,
+        others_pos: ArrayLike,
+        others_vel: ArrayLike,
+        u_nominal: ArrayLike,
+        ego_noise_mean: Optional[ArrayLike] = None,
+        ego_noise_cov: Optional[ArrayLike] = None,
+        others_noise_mean: Optional[ArrayLike] = None,
+        others_noise_cov: Optional[ArrayLike] = None,
+        others_acc: Optional[ArrayLike] = None,
+        alpha_nominal: Optional[float] = None,
+    ) -> FilterResult: ...
+    def reset(self) -> None: ...
+    def config(self) -> dict[str, Any]: ...
+
+class Simulator:
+    dt: float
+    steps_done: int
+    n_others: int
+    def __init__(self, scenario: Optional[Scenario] = None, filter: Optional[SafetyFilter] = None, seed: int = 0) -> None: ...
+    def reset(self, seed: Optional[int] = None) -> dict[str, Any]: ...
+    def step(self, u_nominal: float, alpha_nominal: Optional[float] = None) -> dict[str, Any]: ...
+    def rollout(
+        self, policy: Union[None, float, Callable[[dict[str, Any]], float]] = None, steps: Optional[int] = None
+    ) -> dict[str, npt.NDArray[Any]]: ...
+    def distances(self) -> npt.NDArray[np.float64]: ...
+    def scenario_toml(self) -> str: ...
+
+class MergeEnv:
+    obs_dim: int
+    action_dim: int
+    max_episode_steps: int
+    dt: float
+    alpha_range: tuple[float, float]
+    def __init__(self, scenario: Scenario, filter: Optional[dict] = None, env: Optional[dict] = None, seed: int = 0) -> None: ...
+    def reset(self, seed: Optional[int] = None) -> npt.NDArray[np.float32]: ...
+    def step(self, action: ArrayLike) -> tuple[npt.NDArray[np.float32], float, bool, bool, dict[str, Any]]: ...
+    def render(self) -> npt.NDArray[np.uint8]: ...
+    def state(self) -> dict[str, Any]: ...
+    def filter_config(self) -> dict[str, Any]: ...
+
+class BatchEnv:
+    num_envs: int
+    obs_dim: int
+    action_dim: int
+    max_episode_steps: int
+    def __init__(
+        self,
+        num_envs: int,
+        scenario: Scenario,
+        filter: Optional[dict] = None,
+        env: Optional[dict] = None,
+        seed: int = 0,
+        autoreset: str = "next_step",
+    ) -> None: ...
+    def reset(self, seed: Optional[int] = None, mask: Optional[Sequence[bool]] = None) -> npt.NDArray[np.float32]: ...
+    def reset_env(self, index: int, seed: Optional[int] = None) -> npt.NDArray[np.float32]: ...
+    def step(
+        self, actions: ArrayLike
+    ) -> tuple[
+        npt.NDArray[np.float32],
+        npt.NDArray[np.float64],
+        npt.NDArray[np.bool_],
+        npt.NDArray[np.bool_],
+        npt.NDArray[np.float32],
+        npt.NDArray[np.bool_],
+        dict[str, npt.NDArray[Any]],
+    ]: ...
+
+def scenario_names() -> list[str]: ...
+def load_scenario(scenario: Scenario) -> dict[str, Any]: ...

@@ -1,0 +1,1 @@
+"""Training and evaluation scripts of safemerge (run as `python -m training.<module>`)."""

@@ -1,0 +1,212 @@
+"""Evaluation matrix: policies x filter modes, batched through the Rust `safemerge.BatchEnv`.
+
+Every cell runs the same `episodes` starts (env i seeded with seed + i, only its first episode
+counted). Rates are shares of episodes; speed, |u - u_bar|, filter-active and infeasible shares
+are pooled over all steps of those episodes.
+
+    python -m training.evaluate --episodes 200 --models runs/main/ppo_adaptive/model.zip --out runs/eval
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+from pathlib import Path
+from typing import Iterable, Optional, Sequence
+
+import numpy as np
+
+import safemerge as sm
+from safemerge._config import env_config, filter_overrides
+
+from training.policies import BASELINES, V_SCALE, Policy, make_policy
+
+FILTERS = ("none", "fixed", "paper", "adaptive")
+# column -> (table header, format)
+METRICS = {
+    "collision_rate": ("collision", "{:.3f}"),
+    "violation_rate": ("R_safe viol", "{:.3f}"),
+    "success_rate": ("success", "{:.3f}"),
+    "time_to_pass_s": ("pass [s]", "{:.2f}"),
+    "mean_speed": ("speed [m/s]", "{:.2f}"),
+    "mean_abs_du": ("|u-ū| [m/s²]", "{:.3f}"),
+    "filter_active_share": ("active", "{:.3f}"),
+    "infeasible_share": ("infeasible", "{:.4f}"),
+    "mean_return": ("return", "{:.2f}"),
+}
+
+
+def run_cell(policy: Policy, filter_mode: str, episodes: int, seed: int, scenario: str = "random") -> dict:
+    """The metrics of `policy` under `filter_mode` over `episodes` seeded episodes."""
+    env = sm.BatchEnv(episodes, scenario, filter_overrides(filter_mode), env_config(policy.action), seed, "same_step")
+    dt = float(sm.load_scenario(scenario)["filter"]["dt"])
+    obs = env.reset(seed)
+    active = np.ones(episodes, dtype=bool)
+    steps = np.zeros(episodes)
+    ret = np.zeros(episodes)
+    collision = np.zeros(episodes, dtype=bool)
+    success = np.zeros(episodes, dtype=bool)
+    violation = np.zeros(episodes, dtype=bool)
+    speed = du = filter_active = infeasible = 0.0
+    while active.any():
+        obs, reward, terminated, truncated, final_obs, was_reset, info = env.step(policy(obs))
+        a = active
+        after = np.where(was_reset[:, None], final_obs, obs)
+        steps += a
+        ret += np.where(a, reward, 0.0)
+        collision |= a & info["collision"]
+        success |= a & info["success"]
+        violation |= a & (info["cost"] > 0.0)
+        speed += (after[a, 0] * V_SCALE).sum()
+        du += np.abs(info["u_safe"][a] - info["u_nominal"][a]).sum()
+        filter_active += info["filter_active"][a].sum()
+        infeasible += (~info["feasible"][a]).sum()
+        active = a & ~(terminated | truncated)
+    total = steps.sum()
+    return {
+        "policy": policy.name,
+        "filter": filter_mode,
+        "episodes": episodes,
+        "collision_rate": float(collision.mean()),
+        "violation_rate": float(violation.mean()),
+        "success_rate": float(success.mean()),
+        "time_to_pass_s": float(steps[success].mean() * dt) if success.any() else math.nan,
+        "mean_speed": float(speed / total),
+        "mean_abs_du": float(du / total),
+        "filter_active_share": float(filter_active / total),
+        "infeasible_share": float(infeasible / total),
+        "mean_return": float(ret.mean()),
+    }
+
+
+def format_table(rows: Sequence[dict]) -> str:
+    """The rows as a fixed-width text table."""
+    headers = ["policy", "filter"] + [h for h, _ in METRICS.values()]
+    body = [[r["policy"], r["filter"]] + [fmt.format(r[k]) if not math.isnan(r[k]) else "-" for k, (_, fmt) in METRICS.items()] for r in rows]
+    widths = [max(len(str(x)) for x in col) for col in zip(headers, *body)]
+
+    def line(cells):
+        return "  ".join(str(c).ljust(w) if i < 2 else str(c).rjust(w) for i, (c, w) in enumerate(zip(cells, widths)))
+
+    return "\n".join([line(headers), line(["-" * w for w in widths])] + [line(b) for b in body])
+
+
+def write_results(rows: Sequence[dict], out: Path) -> None:
+    """eval.csv and eval.json (NaN as an empty cell / null)."""
+    clean = [{k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()} for r in rows]
+    with open(out / "eval.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(clean[0]))
+        writer.writeheader()
+        writer.writerows(clean)
+    (out / "eval.json").write_text(json.dumps(clean, indent=2))
+
+
+def plot_bars(rows: Sequence[dict], path: Path) -> None:
+    """One grouped bar chart per metric: policies on the x axis, one bar per filter mode."""
+    import matplotlib.pyplot as plt
+
+    policies = list(dict.fromkeys(r["policy"] for r in rows))
+    filters = list(dict.fromkeys(r["filter"] for r in rows))
+    cell = {(r["policy"], r["filter"]): r for r in rows}
+    fig, axes = plt.subplots(3, 3, figsize=(15, 11))
+    width = 0.8 / len(filters)
+    x = np.arange(len(policies))
+    for ax, (key, (title, _)) in zip(axes.flat, METRICS.items()):
+        for j, f in enumerate(filters):
+            values = [cell[(p, f)][key] if (p, f) in cell else math.nan for p in policies]
+            ax.bar(x + (j - (len(filters) - 1) / 2) * width, values, width, label=f)
+        ax.set_title(title)
+        ax.set_xticks(x, policies, rotation=20)
+    axes.flat[0].legend(title="filter")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def rollout_example(policy: Policy, filter_mode: str, seed: int, scenario: str = "random") -> dict:
+    """One episode through `safemerge.MergeEnv`: time, smallest distance, alpha, alpha_min."""
+    env = sm.MergeEnv(scenario, filter_overrides(filter_mode), env_config(policy.action), seed)
+    obs = env.reset(seed)
+    trace = {"t": [], "distance": [], "alpha": [], "alpha_min": []}
+    for step in range(env.max_episode_steps):
+        obs, _, terminated, truncated, info = env.step(policy(obs[None])[0])
+        trace["t"].append((step + 1) * env.dt)
+        trace["distance"].append(float(np.min(env.state()["distances"])))
+        trace["alpha"].append(info["alpha"])
+        trace["alpha_min"].append(info["alpha_min"])
+        if terminated or truncated:
+            break
+    return trace
+
+
+def plot_example(spec: str, filters: Iterable[str], seed: int, path: Path, scenario: str = "random") -> None:
+    """The smallest distance and alpha over one episode of `spec` under each filter mode."""
+    import matplotlib.pyplot as plt
+
+    r_safe = float(sm.load_scenario(scenario)["filter"]["r_safe"])
+    name = make_policy(spec, seed).name
+    fig, (ax_d, ax_a) = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
+    for f in filters:
+        tr = rollout_example(make_policy(spec, seed), f, seed, scenario)
+        ax_d.plot(tr["t"], tr["distance"], label=f)
+        if f != "none":
+            (line,) = ax_a.plot(tr["t"], tr["alpha"], label=f"α ({f})")
+            ax_a.plot(tr["t"], tr["alpha_min"], ":", color=line.get_color(), label=f"α_min ({f})")
+    ax_d.axhline(r_safe, color="k", ls="--", lw=1, label="R_safe")
+    ax_d.set_ylabel("smallest distance [m]")
+    ax_d.set_title(f"policy {name}, seed {seed}")
+    ax_d.legend()
+    ax_a.set_ylabel("α [1/s]")
+    ax_a.set_xlabel("time [s]")
+    ax_a.set_yscale("symlog", linthresh=1.0)
+    ax_a.legend(fontsize=8, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def evaluate(
+    policies: Sequence[str] = BASELINES,
+    models: Sequence[str] = (),
+    filters: Sequence[str] = FILTERS,
+    episodes: int = 200,
+    seed: int = 0,
+    out: Optional[str | Path] = None,
+    example: Optional[str] = None,
+    scenario: str = "random",
+) -> list[dict]:
+    """Run the matrix and return its rows; with `out`, also write CSV, JSON and plots there.
+    `example` (a policy name or model path, default the last of policies + models) is the
+    policy of the example-episode plot."""
+    specs = list(policies) + [str(m) for m in models]
+    rows = [run_cell(make_policy(s, seed), f, episodes, seed, scenario) for s in specs for f in filters]
+    if out is not None:
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        write_results(rows, out)
+        plot_bars(rows, out / "bars.png")
+        plot_example(example or specs[-1], filters, seed, out / "example.png", scenario)
+    return rows
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--episodes", type=int, default=200)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--models", nargs="*", default=[], metavar="PATH", help="trained model.zip files")
+    p.add_argument("--filters", nargs="+", default=list(FILTERS), choices=FILTERS)
+    p.add_argument("--policies", nargs="*", default=list(BASELINES), choices=BASELINES)
+    p.add_argument("--example", default=None, help="policy of the example-episode plot")
+    p.add_argument("--scenario", default="random")
+    p.add_argument("--out", default="runs/eval")
+    args = p.parse_args(argv)
+    rows = evaluate(args.policies, args.models, args.filters, args.episodes, args.seed, args.out, args.example, args.scenario)
+    print(format_table(rows))
+    print(f"\nwrote {args.out}/eval.csv, eval.json, bars.png, example.png")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
