@@ -1,0 +1,105 @@
+//! criterion benches of the hot paths: `cargo bench -p safemerge-core`.
+
+use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion};
+use safemerge_core::{
+    Agent, Autoreset, BatchEnv, BatchOut, EnvConfig, FilterConfig, FilterInput, MergeEnv,
+    SafetyFilter, Scenario, StepInfo, Vec2,
+};
+
+/// M other vehicles spread around the ego, some ahead, some behind, on the ramp and the main road.
+fn others(m: usize) -> Vec<Agent> {
+    (0..m)
+        .map(|i| {
+            let k = i as f64;
+            let mut a = Agent::new(
+                Vec2::new(-40.0 + 23.0 * k, -3.0 * (k % 3.0)),
+                Vec2::new(18.0 + k, 1.0),
+            );
+            a.noise_cov = safemerge_core::Mat2::new(0.04, 0.01, 0.01, 0.04);
+            a
+        })
+        .collect()
+}
+
+fn filter_1d(c: &mut Criterion) {
+    let mut g = c.benchmark_group("filter_1d_adaptive");
+    let ego = Agent::new(Vec2::new(0.0, 0.0), Vec2::new(20.0, 0.0));
+    for m in [1usize, 3, 8] {
+        let os = others(m);
+        let mut flt = SafetyFilter::new(FilterConfig::default()).unwrap();
+        g.bench_with_input(BenchmarkId::from_parameter(m), &m, |b, _| {
+            b.iter(|| {
+                flt.filter(black_box(&FilterInput {
+                    ego: &ego,
+                    dir: Vec2::x(),
+                    others: &os,
+                    u_nominal: 1.0,
+                    alpha_nominal: None,
+                }))
+            })
+        });
+    }
+    g.finish();
+}
+
+fn filter_planar(c: &mut Criterion) {
+    let ego = Agent::new(Vec2::new(0.0, 0.0), Vec2::new(20.0, 0.0));
+    let os = others(3);
+    let mut flt = SafetyFilter::new(FilterConfig::default()).unwrap();
+    c.bench_function("filter_planar_clarabel/3", |b| {
+        b.iter(|| flt.filter_planar(black_box(&ego), &os, Vec2::new(1.0, 0.0), None))
+    });
+}
+
+fn env_step(c: &mut Criterion) {
+    let scn = Scenario::named("random").unwrap();
+    let mut env = MergeEnv::new(scn, None, EnvConfig::default(), 0).unwrap();
+    let mut obs = vec![0.0f32; env.obs_dim()];
+    env.reset(Some(0), &mut obs);
+    c.bench_function("env_step", |b| {
+        b.iter(|| {
+            let tr = env.step_unchecked(black_box(&[0.3]), &mut obs);
+            if tr.terminated || tr.truncated {
+                env.reset(None, &mut obs);
+            }
+        })
+    });
+}
+
+fn batch_step(c: &mut Criterion) {
+    let mut g = c.benchmark_group("batch_step");
+    for n in [64usize, 1024, 4096] {
+        let scn = Scenario::named("random").unwrap();
+        let mut env =
+            BatchEnv::new(n, scn, None, EnvConfig::default(), 0, Autoreset::NextStep).unwrap();
+        let d = env.obs_dim();
+        let (mut obs, mut fin) = (vec![0.0f32; n * d], vec![0.0f32; n * d]);
+        let (mut rew, mut term, mut trunc, mut flag) =
+            (vec![0.0; n], vec![false; n], vec![false; n], vec![false; n]);
+        let mut info = vec![StepInfo::default(); n];
+        let actions = vec![0.3; n];
+        env.reset(Some(0), &mut obs).unwrap();
+        g.throughput(criterion::Throughput::Elements(n as u64));
+        g.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| {
+            b.iter(|| {
+                env.step(
+                    &actions,
+                    BatchOut {
+                        obs: &mut obs,
+                        reward: &mut rew,
+                        terminated: &mut term,
+                        truncated: &mut trunc,
+                        final_obs: &mut fin,
+                        reset_flag: &mut flag,
+                        info: &mut info,
+                    },
+                )
+                .unwrap()
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, filter_1d, filter_planar, env_step, batch_step);
+criterion_main!(benches);
