@@ -160,7 +160,6 @@ def plot_example(spec: str, filters: Iterable[str], seed: int, path: Path, scena
     ax_d.legend()
     ax_a.set_ylabel("α [1/s]")
     ax_a.set_xlabel("time [s]")
-    ax_a.set_yscale("symlog", linthresh=1.0)
     ax_a.legend(fontsize=8, ncol=2)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

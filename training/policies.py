@@ -50,16 +50,27 @@ def constant_policy() -> Policy:
 
 
 def _arrival_accel(d: np.ndarray, v: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """The constant acceleration that covers distance d in time t from speed v: 2 (d - v t) / t^2."""
+    """The constant acceleration that covers distance d >= 0 in time t from speed v > 0:
+    2 (d - v t) / t^2, or -v^2 / (2 d) (stop at d, then wait) when the ego cannot take that long
+    without stopping (t > 2 d / v)."""
     with np.errstate(divide="ignore", invalid="ignore"):
-        a = 2.0 * (d - v * t) / t**2
-    return np.where(t <= 0.0, np.inf, np.where(np.isinf(t), -np.inf, a))
+        a = np.where(t * v > 2.0 * d, -(v**2) / (2.0 * d), 2.0 * (d - v * t) / t**2)
+    return np.where(t <= 0.0, np.inf, a)
+
+
+def _arrival_time(d: np.ndarray, v: np.ndarray, a: float) -> np.ndarray:
+    """When distance d >= 0 is covered from speed v > 0 at constant acceleration a (inf if it stops first)."""
+    if a == 0.0:
+        return d / v
+    disc = v**2 + 2.0 * a * d
+    return np.where(disc < 0.0, np.inf, (np.sqrt(np.maximum(disc, 0.0)) - v) / a)
 
 
 def gap_policy(
     v_target: float = 25.0,
     k_speed: float = 0.5,
     margin_s: float = 1.0,
+    r_zone: float = 8.0,
     headway_s: float = 1.5,
     min_gap: float = 10.0,
     comfort_brake: float = 2.0,
@@ -67,55 +78,58 @@ def gap_policy(
     """Rule-based gap seeking from the observation alone.
 
     1. Cruise: u = k_speed (v_target - v).
-    2. Merge slot: the ramp is the line y = x tan 15deg (x < 0) ending at the merge point x = 0, so
-       every vehicle still on the ramp gives its arrival time t_k = (its distance to x = 0) / speed
-       and the ego's distance d to x = 0 (the ego's own position is clipped in the observation
-       while it is more than 30 m before the merge point). The free slots are the time intervals
-       before the first arrival, between two arrivals and after the last one, each shrunk by
-       `margin_s` at a vehicle. Arriving inside [t_lo, t_hi] from speed v means a constant
-       acceleration in [a(t_hi), a(t_lo)], a(t) = 2 (d - v t) / t^2; the ego takes the slot whose
-       range is closest to the cruise u and clips u into it (accelerate to go ahead, brake to
-       merge behind).
-    3. Main-road vehicles behind the ego push: u >= dv^2 / (2 gap) for a follower closing at dv.
-    4. Main-road vehicles ahead (merged ones included) cap u by the IDM law with desired gap
-       min_gap + v headway_s + the closing-speed term with `comfort_brake`.
+    2. Merge slot: the ramp is the line y = x tan 15deg (x < 0); it comes within `r_zone` of the
+       main road at x_c = -r_zone / tan 15deg, the entry of the merge zone. Every vehicle still on
+       the ramp before x_c gives its arrival time t_k at x_c and, from its relative position, the
+       ego's distance d to x_c (the ego's own position is clipped in the observation until
+       x = -30 m). The free slots are the time intervals before the first arrival, between two
+       arrivals and after the last one, each shrunk by `margin_s` at a vehicle. Arriving inside
+       [t_lo, t_hi] from speed v means a constant acceleration in [a(t_hi), a(t_lo)],
+       a(t) = 2 (d - v t) / t^2. The ego takes the slot it can reach (arrival times between full
+       acceleration and full braking) or, if none, the one it misses by the least time; among
+       reachable ones the one whose range is closest to the cruise u. It clips u into that range
+       (accelerate to go ahead, brake to merge behind).
+    3. Every other vehicle behind the ego pushes: u >= dv^2 / (2 gap) for one closing at dv.
+    4. Every other vehicle ahead caps u by the IDM law with desired gap min_gap + v headway_s + the
+       closing-speed term with `comfort_brake`.
     """
+    tan, cos = np.tan(RAMP_ANGLE), np.cos(RAMP_ANGLE)
+    x_zone = -r_zone / tan
 
     def act(obs: np.ndarray) -> np.ndarray:
         n = len(obs)
-        v = np.maximum(obs[:, 0] * V_SCALE, 0.1)
-        y_ego = obs[:, 3] * LAT_SCALE
+        v = np.maximum(obs[:, 0] * V_SCALE, 0.1)[:, None]
         others = obs[:, 4:].reshape(n, -1, 5)
         dx, dy = others[..., 0] * POS_SCALE, others[..., 1] * POS_SCALE
         dvx, dvy = others[..., 2] * REL_V_SCALE, others[..., 3] * REL_V_SCALE
         present = others[..., 4] > 0.5
-        y_abs = y_ego[:, None] + dy
-        on_ramp = present & (y_abs < -0.5)
+        y = obs[:, 3:4] * LAT_SCALE + dy
+        on_ramp = present & (y < -0.5)
+        x = y / tan  # on the ramp line
+        d_ego = x_zone - np.where(on_ramp, x - dx, -np.inf).max(axis=1, keepdims=True)
+        merging = on_ramp & (x < x_zone) & (d_ego > 0.0)
+        t_ramp = np.where(merging, (x_zone - x) / cos / np.maximum(np.hypot(v + dvx, dvy), 0.1), np.inf)
 
         u_cruise = np.clip(k_speed * (v_target - v), U_MIN, U_MAX)
-        d_ego = np.where(on_ramp, dx - y_abs / np.tan(RAMP_ANGLE), -np.inf).max(axis=1)
-        merging = on_ramp & (d_ego[:, None] > 0.0)
-        t_ramp = np.where(merging, -y_abs / np.sin(RAMP_ANGLE) / np.maximum(np.hypot(v[:, None] + dvx, dvy), 0.1), np.inf)
         t_sorted = np.sort(t_ramp, axis=1)
         t_lo = np.concatenate([np.zeros((n, 1)), t_sorted + margin_s], axis=1)
         t_hi = np.concatenate([t_sorted - margin_s, np.full((n, 1), np.inf)], axis=1)
         valid = (t_lo < t_hi) & np.concatenate([np.ones((n, 1), bool), np.isfinite(t_sorted)], axis=1)
-        d, vv = np.maximum(d_ego, 0.0)[:, None], v[:, None]
-        a_hi, a_lo = _arrival_accel(d, vv, t_hi), _arrival_accel(d, vv, t_lo)  # a(t_hi) <= a(t_lo)
-        u_slot = np.clip(u_cruise[:, None], a_hi, a_lo)
-        cost = np.where(valid, np.abs(u_slot - u_cruise[:, None]), np.inf)
+        d = np.maximum(d_ego, 0.0)
+        u_slot = np.clip(u_cruise, _arrival_accel(d, v, t_hi), _arrival_accel(d, v, t_lo))
+        with np.errstate(invalid="ignore"):  # inf - inf in invalid slots
+            miss = np.maximum(np.maximum(_arrival_time(d, v, U_MAX) - t_hi, t_lo - _arrival_time(d, v, U_MIN)), 0.0)
+        cost = np.where(valid, 1e3 * miss + np.abs(u_slot - u_cruise), np.inf)
         best = np.argmin(cost, axis=1)
-        u = np.where(merging.any(axis=1), u_slot[np.arange(n), best], u_cruise)
+        u = np.where(merging.any(axis=1), u_slot[np.arange(n), best], u_cruise[:, 0])
 
-        on_main = present & ~on_ramp
+        near = present & ~merging
         gap = np.hypot(dx, dy) - 5.0  # bumper gap, 5 m vehicle length
-        behind = on_main & (dx < 0.0) & (dvx > 0.0)
-        u_push = np.where(behind, dvx**2 / (2.0 * np.maximum(gap, 0.1)), -np.inf).max(axis=1)
-        u = np.maximum(u, u_push)
-
-        ahead = on_main & (dx > 0.0)
-        s_star = min_gap + vv * headway_s - vv * dvx / (2.0 * np.sqrt(U_MAX * comfort_brake))
-        u_idm = U_MAX * (1.0 - (vv / v_target) ** 4 - (np.maximum(s_star, 0.0) / np.maximum(gap, 0.1)) ** 2)
+        behind = near & (dx < 0.0) & (dvx > 0.0)
+        u = np.maximum(u, np.where(behind, dvx**2 / (2.0 * np.maximum(gap, 0.1)), -np.inf).max(axis=1))
+        ahead = near & (dx > 0.0)
+        s_star = min_gap + v * headway_s - v * dvx / (2.0 * np.sqrt(U_MAX * comfort_brake))
+        u_idm = U_MAX * (1.0 - (v / v_target) ** 4 - (np.maximum(s_star, 0.0) / np.maximum(gap, 0.1)) ** 2)
         u = np.minimum(u, np.where(ahead, u_idm, np.inf).min(axis=1))
         return accel_to_action(u)
 
@@ -130,7 +144,7 @@ def load_model(path: str | Path) -> Policy:
 
     cls = {"ppo": PPO, "sac": SAC}[config["algo"]]
     model = cls.load(path, device="cpu")
-    return Policy(config.get("name", path.parent.name), lambda obs: model.predict(obs, deterministic=True)[0], config["action"])
+    return Policy(config["name"], lambda obs: model.predict(obs, deterministic=True)[0], config["action"])
 
 
 def make_policy(spec: str, seed: int = 0) -> Policy:

@@ -13,4 +13,4 @@ rm -rf target/wheels
 maturin build --release -q -o target/wheels
 python -m pip install -q --force-reinstall --no-deps "$(ls target/wheels/safemerge-*.whl)"
 python -m pip install -q "$(ls target/wheels/safemerge-*.whl)[train]"
-python training/main_job.py "$@"
+python -m training.main_job "$@"

@@ -203,7 +203,11 @@ pub fn solve_clarabel(p: &QpProblem) -> QpOutcome {
         .filter(|&k| {
             let r = &p.g_rows[k];
             let worst: f64 = (0..n).map(|i| (r[i] * p.lo[i]).max(r[i] * p.hi[i])).sum();
-            !(worst <= p.g[k])
+            // NaN-safe: keep the row unless it is provably implied by the box.
+            !matches!(
+                worst.partial_cmp(&p.g[k]),
+                Some(std::cmp::Ordering::Less | std::cmp::Ordering::Equal)
+            )
         })
         .collect();
     // Rows: G (m rows), then x ≤ hi (n rows), then −x ≤ −lo (n rows); all in the non-negative cone.

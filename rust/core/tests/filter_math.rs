@@ -932,33 +932,61 @@ fn qp_interval_project_and_tolerance() {
 
 #[test]
 fn feasible_at_alpha_star_when_the_chance_term_is_large() {
-    // Regression (found by the robustness test): with Σ = 1e12·I the chance term is
-    // 2z·√(ΔxᵀSΔx) ≈ 4.65·1e6·‖Δx‖, so T ≈ 1e8 and b(α*) = α*·h − T cancels ~8 digits; the
-    // old tolerance (relative to the bounds on a, ~1e-8) called the set at α* empty.
-    // Ahead at (30, 2) and behind at (−25, −1), both with Σ = 1e12·I.
-    let e = agent(0.0, 0.0, 20.0, 0.0);
-    let mut others = [agent(30.0, 2.0, 15.0, 0.0), agent(-25.0, -1.0, 24.0, 0.0)];
-    for m in &mut others {
-        m.noise_cov = Mat2::identity() * 1e12;
+    // Regression (found by the robustness test): with Σ_m = 1e12·I the chance term is
+    // 2z·√(ΔxᵀSΔx) ≈ 4.65e6·‖Δx‖, so T ≈ 1e8 and b(α*) = α*·h − T cancels 8 digits; divided
+    // by a small A (a vehicle nearly abreast) the rounding of the bound b/A is ~1e-8, more than
+    // the old tolerance 1e-9·(1 + |lo| + |hi|), which called the set at α* empty.
+    // Case 1: one vehicle at (2, 29), ego heading φ = 0.054: A = −0.2·Δxᵀdir ≈ 0.71.
+    // Case 2: two vehicles, (−7, −11) and (−31, −9), ego heading φ = −0.408.
+    // (ego heading, [(other position, other speed)])
+    type Case<'a> = (f64, &'a [((f64, f64), f64)]);
+    let cases: [Case; 2] = [
+        (0.05399477372855599, &[((2.0, 29.0), 16.0)]),
+        (
+            -0.40811978444972463,
+            &[((-7.0, -11.0), 36.0), ((-31.0, -9.0), 14.0)],
+        ),
+    ];
+    for (i, (phi, spec)) in cases.into_iter().enumerate() {
+        let dir = Vec2::new(phi.cos(), phi.sin());
+        let e = Agent::new(Vec2::zeros(), dir * 20.0);
+        let others: Vec<Agent> = spec
+            .iter()
+            .map(|&((x, y), v)| {
+                let mut m = agent(x, y, v, 0.0);
+                m.noise_cov = Mat2::identity() * 1e12;
+                m
+            })
+            .collect();
+        let terms: Vec<PairTerm> = others
+            .iter()
+            .map(|m| pair_term(&e, &dir, m, DT, R, 2.0 * z99()))
+            .collect();
+        assert!(
+            terms.iter().all(|t| t.t > 4e7 && t.h > 0.0),
+            "case {i}: {terms:?}"
+        );
+        let a = alpha_min(&terms, LO, HI);
+        assert!(a.is_finite() && a > 1e4, "case {i}: α* = {a}");
+        assert!(
+            feasible_interval(&terms, a, LO, HI).is_nonempty(),
+            "case {i}: {:?}",
+            feasible_interval(&terms, a, LO, HI)
+        );
+        assert!(
+            !feasible_interval(&terms, a * (1.0 - 1e-6), LO, HI).is_nonempty(),
+            "case {i}"
+        );
+        let mut f = filter_with(FilterMode::Adaptive, 1.0);
+        let s = f.filter(&FilterInput {
+            ego: &e,
+            dir,
+            others: &others,
+            u_nominal: 1.0,
+            alpha_nominal: None,
+        });
+        assert!(s.feasible && s.alpha == a, "case {i}: {s:?}");
     }
-    let terms: Vec<PairTerm> = others
-        .iter()
-        .map(|m| pair_term(&e, &Vec2::x(), m, DT, R, 2.0 * z99()))
-        .collect();
-    assert!(terms[0].t > 1e8 && terms[1].t > 1e8);
-    let a = alpha_min(&terms, LO, HI);
-    assert!(a.is_finite() && a > 1e4);
-    assert!(feasible_interval(&terms, a, LO, HI).is_nonempty());
-    assert!(!feasible_interval(&terms, a * (1.0 - 1e-6), LO, HI).is_nonempty());
-    let mut f = filter_with(FilterMode::Adaptive, 1.0);
-    let s = f.filter(&FilterInput {
-        ego: &e,
-        dir: Vec2::x(),
-        others: &others,
-        u_nominal: 1.0,
-        alpha_nominal: None,
-    });
-    assert!(s.feasible && s.alpha == a, "{s:?}");
 }
 
 #[test]

@@ -1,0 +1,65 @@
+"""The project's main job (2 CPU cores, a few minutes): train PPO behind the adaptive filter and,
+as the contrast, without a filter; evaluate both and the baselines under every filter mode.
+
+    python -m training.main_job            # runs/main
+    python -m training.main_job --quick    # smoke version: 4096 timesteps, 20 episodes
+
+Writes OUT/ppo_adaptive/, OUT/ppo_none/ (model.zip, config.json, tb/), OUT/eval/ (eval.csv,
+eval.json, bars.png, example.png) and OUT/summary.json (timings and paths).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+from training.evaluate import format_table, evaluate
+from training.policies import BASELINES
+from training.train import format_timings, train
+
+
+def run(out: str | Path = "runs/main", timesteps: int = 100_000, episodes: int = 200, seed: int = 0, progress_bar: bool = True) -> dict:
+    """Train, evaluate, write everything under `out`; returns the summary (also in summary.json)."""
+    out = Path(out)
+    t0 = time.perf_counter()
+    runs = {f: train("ppo", f, timesteps=timesteps, seed=seed, out=out / f"ppo_{f}", progress_bar=progress_bar) for f in ("adaptive", "none")}
+    t_train = time.perf_counter() - t0
+    models = [r["model"] for r in runs.values()]
+    rows = evaluate(BASELINES, models, episodes=episodes, seed=seed, out=out / "eval", example=runs["adaptive"]["model"])
+    summary = {
+        "timesteps": timesteps,
+        "episodes": episodes,
+        "seed": seed,
+        "train": runs,
+        "train_s": t_train,
+        "eval_s": time.perf_counter() - t0 - t_train,
+        "total_s": time.perf_counter() - t0,
+        "eval": str(out / "eval" / "eval.json"),
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    print(format_table(rows))
+    for name, r in runs.items():
+        print(f"\ntraining ppo_{name}: {format_timings(r)}")
+    print(f"\ntotal {summary['total_s']:.1f} s: training {t_train:.1f} s, evaluation {summary['eval_s']:.1f} s; results in {out}")
+    return summary
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--quick", action="store_true", help="smoke version: 4096 timesteps, 20 episodes")
+    p.add_argument("--timesteps", type=int, default=None, help="per training run (default 100000, 4096 with --quick)")
+    p.add_argument("--episodes", type=int, default=None, help="per evaluation cell (default 200, 20 with --quick)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-progress", action="store_true", help="disable the progress bars")
+    p.add_argument("--out", default="runs/main")
+    args = p.parse_args(argv)
+    timesteps = args.timesteps or (4096 if args.quick else 100_000)
+    episodes = args.episodes or (20 if args.quick else 200)
+    run(args.out, timesteps, episodes, args.seed, progress_bar=not args.no_progress)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

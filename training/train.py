@@ -1,0 +1,191 @@
+"""Train SB3 PPO or SAC on the Rust-batched SafeMerge VecEnv; the safety filter is part of the env.
+
+    python -m training.train --algo ppo --filter adaptive --timesteps 100000 --out runs/ppo_adaptive
+
+Writes OUT/model.zip, OUT/config.json (flags, env kwargs, filter config, versions, timings) and
+TensorBoard logs in OUT/tb (when tensorboard is installed). The wall time of `model.learn` is
+split into env stepping (time inside the VecEnv's reset/step) and learning (everything else:
+policy inference, gradient updates, logging).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.metadata
+import importlib.util
+import json
+import time
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+import gymnasium as gym
+import torch
+from stable_baselines3 import PPO, SAC
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.vec_env import VecEnvWrapper, VecMonitor
+
+import safemerge as sm
+import safemerge.sb3
+
+FILTERS = ("adaptive", "paper", "fixed", "none")
+ALGOS = {"ppo": PPO, "sac": SAC}
+# Sized for 2 CPU cores and about a minute per 100k steps.
+HYPERPARAMS = {
+    "ppo": {"n_steps": 128, "batch_size": 512, "n_epochs": 10, "learning_rate": 3e-4, "gamma": 0.99, "ent_coef": 0.0},
+    "sac": {"batch_size": 256, "learning_starts": 1000, "buffer_size": 100_000, "train_freq": 1, "gradient_steps": 1},
+}
+
+
+class TimingVecEnv(VecEnvWrapper):
+    """Accumulates the wall time spent inside the wrapped VecEnv's reset and step."""
+
+    def __init__(self, venv):
+        super().__init__(venv)
+        self.seconds = 0.0
+
+    def reset(self):
+        t0 = time.perf_counter()
+        obs = self.venv.reset()
+        self.seconds += time.perf_counter() - t0
+        return obs
+
+    def step_async(self, actions):
+        t0 = time.perf_counter()
+        self.venv.step_async(actions)
+        self.seconds += time.perf_counter() - t0
+
+    def step_wait(self):
+        t0 = time.perf_counter()
+        out = self.venv.step_wait()
+        self.seconds += time.perf_counter() - t0
+        return out
+
+
+class SafetyLogger(BaseCallback):
+    """Logs the collision, success and R_safe-violation rates of the episodes ended between two log dumps."""
+
+    def _on_training_start(self) -> None:
+        self._violating = np.zeros(self.training_env.num_envs, dtype=bool)
+
+    def _on_step(self) -> bool:
+        for i, info in enumerate(self.locals["infos"]):
+            self._violating[i] |= info["cost"] > 0.0
+            if "terminal_observation" in info:
+                self.logger.record_mean("safety/collision_rate", float(info["collision"]))
+                self.logger.record_mean("safety/success_rate", float(info["success"]))
+                self.logger.record_mean("safety/violation_rate", float(self._violating[i]))
+                self._violating[i] = False
+        return True
+
+
+def _versions() -> dict:
+    return {
+        "safemerge": sm.__version__,
+        "stable_baselines3": importlib.metadata.version("stable-baselines3"),
+        "gymnasium": gym.__version__,
+        "torch": torch.__version__,
+        "numpy": np.__version__,
+    }
+
+
+def _installed(*modules: str) -> bool:
+    return all(importlib.util.find_spec(m) is not None for m in modules)
+
+
+def train(
+    algo: str = "ppo",
+    filter: str = "adaptive",
+    alpha: Optional[float] = None,
+    action: str = "accel",
+    timesteps: int = 100_000,
+    n_envs: int = 16,
+    seed: int = 0,
+    out: str | Path = "runs/train",
+    progress_bar: bool = True,
+    threads: int = 2,
+    verbose: int = 0,
+) -> dict:
+    """Train one model; returns its paths and the wall-time split (also stored in config.json)."""
+    if algo not in ALGOS:
+        raise ValueError(f"invalid algo {algo!r} (expected one of {sorted(ALGOS)})")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(threads)
+    env_kwargs = {"filter": filter, "alpha": alpha, "action": action}
+    timed = TimingVecEnv(sm.sb3.make_vec_env(n_envs, seed=seed, **env_kwargs))
+    venv = VecMonitor(timed)
+    probe = gym.make("SafeMerge-v0", **env_kwargs)
+    filter_config = probe.unwrapped.filter_config
+    probe.close()
+
+    if progress_bar and not _installed("tqdm", "rich"):
+        print("progress bar disabled: pip install tqdm rich")
+        progress_bar = False
+    tb = str(out / "tb") if _installed("tensorboard") else None
+    if tb is None:
+        print("TensorBoard logging disabled: pip install tensorboard")
+    hyper = HYPERPARAMS[algo]
+    model = ALGOS[algo]("MlpPolicy", venv, seed=seed, device="cpu", tensorboard_log=tb, verbose=verbose, **hyper)
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=timesteps, callback=SafetyLogger(), progress_bar=progress_bar, tb_log_name=algo)
+    wall = time.perf_counter() - t0
+    model_path = out / "model.zip"
+    model.save(model_path)
+
+    timings = {"wall_s": wall, "env_s": timed.seconds, "learn_s": wall - timed.seconds, "steps_per_s": model.num_timesteps / wall}
+    config = {
+        "name": f"{algo}_{filter}" + (f"_a{alpha:g}" if alpha is not None else "") + ("" if action == "accel" else f"_{action}"),
+        "algo": algo,
+        "filter": filter,
+        "alpha": alpha,
+        "action": action,
+        "timesteps": timesteps,
+        "num_timesteps": int(model.num_timesteps),
+        "n_envs": n_envs,
+        "seed": seed,
+        "threads": threads,
+        "env_id": "SafeMerge-v0",
+        "env_kwargs": env_kwargs,
+        "filter_config": filter_config,
+        "hyperparams": hyper,
+        "versions": _versions(),
+        "timings": timings,
+    }
+    config_path = out / "config.json"
+    config_path.write_text(json.dumps(config, indent=2))
+    return {"model": str(model_path), "config": str(config_path), "tb": tb, "name": config["name"], **timings}
+
+
+def format_timings(t: dict) -> str:
+    """'wall 61.2 s = env 9.8 s (16%) + learning 51.4 s (84%), 1634 steps/s'."""
+    return (
+        f"wall {t['wall_s']:.1f} s = env {t['env_s']:.1f} s ({t['env_s'] / t['wall_s']:.0%}) + "
+        f"learning {t['learn_s']:.1f} s ({t['learn_s'] / t['wall_s']:.0%}), {t['steps_per_s']:.0f} steps/s"
+    )
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--algo", default="ppo", choices=sorted(ALGOS))
+    p.add_argument("--filter", default="adaptive", choices=FILTERS)
+    p.add_argument("--alpha", type=float, default=None, help="nominal alpha_bar (default: the scenario's)")
+    p.add_argument("--action", default="accel", choices=["accel", "accel_alpha"])
+    p.add_argument("--timesteps", type=int, default=100_000)
+    p.add_argument("--n-envs", type=int, default=16)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=2, help="torch CPU threads")
+    p.add_argument("--no-progress", action="store_true", help="disable the progress bar")
+    p.add_argument("--out", default="runs/train")
+    args = p.parse_args(argv)
+    result = train(
+        args.algo, args.filter, args.alpha, args.action, args.timesteps, args.n_envs, args.seed, args.out,
+        progress_bar=not args.no_progress, threads=args.threads,
+    )
+    print(f"saved {result['model']} and {result['config']}" + (f"; TensorBoard: tensorboard --logdir {result['tb']}" if result["tb"] else ""))
+    print(format_timings(result))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
