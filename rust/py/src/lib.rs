@@ -150,7 +150,7 @@ impl PySafetyFilter {
         )?;
         let dir = vec2("ego_dir", ego_dir)?;
         let norm = dir.norm();
-        if !(norm > 1e-12) {
+        if norm <= 1e-12 {
             return Err(PyValueError::new_err(format!(
                 "invalid value for `ego_dir`: [{}, {}] (expected a non-zero vector)",
                 dir.x, dir.y
@@ -552,6 +552,15 @@ fn env_parts(
     Ok((scn, fcfg, ecfg))
 }
 
+/// (obs, reward, terminated, truncated, info), Gymnasium's step tuple.
+type EnvStep<'py> = (
+    Bound<'py, PyArray1<f32>>,
+    f64,
+    bool,
+    bool,
+    Bound<'py, PyDict>,
+);
+
 /// One merging env (the core of the Gymnasium `Env`).
 #[pyclass(module = "safemerge._core", name = "MergeEnv")]
 pub struct PyMergeEnv {
@@ -601,17 +610,7 @@ impl PyMergeEnv {
 
     /// Returns (obs, reward, terminated, truncated, info). A non-finite action raises and leaves
     /// the env as it was.
-    fn step<'py>(
-        &mut self,
-        py: Python<'py>,
-        action: &Bound<'py, PyAny>,
-    ) -> PyResult<(
-        Bound<'py, PyArray1<f32>>,
-        f64,
-        bool,
-        bool,
-        Bound<'py, PyDict>,
-    )> {
+    fn step<'py>(&mut self, py: Python<'py>, action: &Bound<'py, PyAny>) -> PyResult<EnvStep<'py>> {
         let a = flat("action", action)?;
         let tr = self.inner.step(&a, &mut self.obs).map_err(py_err)?;
         Ok((
