@@ -106,7 +106,7 @@ def gap_policy(
         y = obs[:, 3:4] * LAT_SCALE + dy
         on_ramp = present & (y < -0.5)
         x = y / tan  # on the ramp line
-        d_ego = x_zone - np.where(on_ramp, x - dx, -np.inf).max(axis=1, keepdims=True)
+        d_ego = x_zone - obs[:, 1:2] * POS_SCALE
         merging = on_ramp & (x < x_zone) & (d_ego > 0.0)
         t_ramp = np.where(merging, (x_zone - x) / cos / np.maximum(np.hypot(v + dvx, dvy), 0.1), np.inf)
 

@@ -24,7 +24,7 @@ def filter_overrides(
 
 def env_config(
     action: str = "accel",
-    alpha_range: tuple[float, float] = (0.0, 10.0),
+    alpha_range: tuple[float, float] = (0.0, 1.0),
     k_nearest: int = 4,
     reward: Optional[Mapping[str, float]] = None,
 ) -> dict:

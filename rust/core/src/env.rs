@@ -90,7 +90,7 @@ impl Default for EnvConfig {
     fn default() -> Self {
         EnvConfig {
             action: ActionMode::Accel,
-            alpha_range: [0.0, 10.0],
+            alpha_range: [0.0, 1.0],
             k_nearest: 4,
             reward: RewardConfig::default(),
         }
@@ -320,7 +320,7 @@ impl MergeEnv {
         let u_scale = f.u_min.abs().max(f.u_max.abs());
         let c = |x: f64| x.clamp(-1.0, 1.0) as f32;
         obs[0] = c(ego.v / f.v_max.max(1.0));
-        obs[1] = c((ego.s - sim.scenario().road.merge_end) / POS_SCALE);
+        obs[1] = c(ego.s / POS_SCALE);
         obs[2] = c(self.prev_u / u_scale);
         obs[3] = c(ego.d / 4.0);
         let pe = ego.position(road);
