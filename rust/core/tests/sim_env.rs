@@ -1,0 +1,149 @@
+//! Simulator, env and batch: determinism, batch/single equivalence, scenario errors.
+
+use safemerge_core::{
+    Autoreset, BatchEnv, BatchOut, EnvConfig, Error, FilterConfig, FilterMode, MergeEnv, Scenario,
+    Simulator, StepInfo,
+};
+
+#[test]
+fn every_embedded_scenario_parses() {
+    for (name, _) in safemerge_core::scenario::EMBEDDED {
+        let s = Scenario::named(name).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert!(s.steps > 0);
+    }
+}
+
+#[test]
+fn unknown_and_ill_typed_fields_are_rejected_with_their_name() {
+    let e = Scenario::from_toml("stepz = 3").unwrap_err();
+    assert!(e.to_string().contains("stepz"), "{e}");
+    let e = Scenario::from_toml("[filter]\neta = \"high\"").unwrap_err();
+    assert!(e.to_string().contains("eta"), "{e}");
+    let e = Scenario::from_toml("[filter]\neta = 1.5").unwrap_err();
+    assert!(
+        matches!(&e, Error::InvalidParam { field, .. } if field == "filter.eta"),
+        "{e}"
+    );
+    let e = Scenario::from_toml("[[vehicles]]\nnoise = { cov = [[1.0, 0.0], [0.0, -1.0]] }")
+        .unwrap_err();
+    assert!(e.to_string().contains("vehicles[0].noise.cov"), "{e}");
+}
+
+#[test]
+fn seeded_runs_are_bit_identical_and_seeds_matter() {
+    let run = |seed| {
+        let mut sim = Simulator::new(Scenario::named("random").unwrap(), None, seed).unwrap();
+        (0..200)
+            .map(|k| {
+                sim.step_unchecked((k % 7) as f64 - 3.0, None)
+                    .min_distance
+                    .to_bits()
+            })
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(run(5), run(5));
+    assert_ne!(run(5), run(6));
+}
+
+#[test]
+fn batch_env_i_is_the_single_env_seeded_seed_plus_i() {
+    let (n, seed) = (5usize, 40u64);
+    let scn = Scenario::named("random").unwrap();
+    let cfg = EnvConfig::default();
+    let mut batch = BatchEnv::new(n, scn.clone(), None, cfg, seed, Autoreset::SameStep).unwrap();
+    let d = batch.obs_dim();
+    let mut singles: Vec<MergeEnv> = (0..n)
+        .map(|i| MergeEnv::new(scn.clone(), None, cfg, seed + i as u64).unwrap())
+        .collect();
+    let (mut obs, mut fin) = (vec![0.0f32; n * d], vec![0.0f32; n * d]);
+    let (mut rew, mut term, mut trunc, mut flag) =
+        (vec![0.0; n], vec![false; n], vec![false; n], vec![false; n]);
+    let mut info = vec![StepInfo::default(); n];
+    batch.reset(Some(seed), &mut obs).unwrap();
+    let mut single_obs = vec![0.0f32; d];
+    let mut ended = 0;
+    for k in 0..600 {
+        let actions: Vec<f64> = (0..n)
+            .map(|i| ((k * 7 + i * 3) % 11) as f64 / 5.0 - 1.0)
+            .collect();
+        batch
+            .step(
+                &actions,
+                BatchOut {
+                    obs: &mut obs,
+                    reward: &mut rew,
+                    terminated: &mut term,
+                    truncated: &mut trunc,
+                    final_obs: &mut fin,
+                    reset_flag: &mut flag,
+                    info: &mut info,
+                },
+            )
+            .unwrap();
+        for (i, e) in singles.iter_mut().enumerate() {
+            let tr = e.step(&actions[i..i + 1], &mut single_obs).unwrap();
+            assert_eq!(rew[i].to_bits(), tr.reward.to_bits());
+            assert_eq!((term[i], trunc[i]), (tr.terminated, tr.truncated));
+            if tr.terminated || tr.truncated {
+                assert!(flag[i]);
+                assert_eq!(&fin[i * d..(i + 1) * d], &single_obs[..]);
+                e.reset(None, &mut single_obs);
+                ended += 1;
+            }
+            assert_eq!(
+                &obs[i * d..(i + 1) * d],
+                &single_obs[..],
+                "env {i} step {k}"
+            );
+        }
+    }
+    assert!(ended >= n, "the comparison should cross autoresets");
+}
+
+#[test]
+fn bad_actions_leave_the_batch_untouched() {
+    let scn = Scenario::named("random").unwrap();
+    let mut batch =
+        BatchEnv::new(3, scn, None, EnvConfig::default(), 0, Autoreset::NextStep).unwrap();
+    let d = batch.obs_dim();
+    let (mut obs, mut fin) = (vec![0.0f32; 3 * d], vec![0.0f32; 3 * d]);
+    let (mut rew, mut term, mut trunc, mut flag) =
+        (vec![0.0; 3], vec![false; 3], vec![false; 3], vec![false; 3]);
+    let mut info = vec![StepInfo::default(); 3];
+    batch.reset(Some(0), &mut obs).unwrap();
+    let before: Vec<f64> = batch.envs().iter().map(|e| e.sim().ego().s).collect();
+    let err = batch
+        .step(
+            &[0.0, f64::NAN, 0.0],
+            BatchOut {
+                obs: &mut obs,
+                reward: &mut rew,
+                terminated: &mut term,
+                truncated: &mut trunc,
+                final_obs: &mut fin,
+                reset_flag: &mut flag,
+                info: &mut info,
+            },
+        )
+        .unwrap_err();
+    assert!(err.to_string().contains("actions[1, 0]"), "{err}");
+    let after: Vec<f64> = batch.envs().iter().map(|e| e.sim().ego().s).collect();
+    assert_eq!(before, after);
+}
+
+#[test]
+fn adaptive_filter_keeps_the_default_scenario_safe_where_none_collides() {
+    let run = |mode| {
+        let cfg = FilterConfig {
+            mode,
+            ..Scenario::named("default").unwrap().filter
+        };
+        let mut sim = Simulator::new(Scenario::named("default").unwrap(), Some(cfg), 0).unwrap();
+        let u = sim.scenario_u_nominal();
+        (0..300)
+            .map(|_| sim.step_unchecked(u, None))
+            .fold(f64::INFINITY, |m, r| m.min(r.min_distance))
+    };
+    assert!(run(FilterMode::Adaptive) > 5.0);
+    assert!(run(FilterMode::None) < 5.0);
+}
