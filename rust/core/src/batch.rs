@@ -32,7 +32,7 @@ pub struct BatchOut<'a> {
 }
 
 /// Below this many envs per thread the batch steps sequentially (rayon's overhead would dominate).
-const MIN_PER_TASK: usize = 32;
+const MIN_PER_TASK: usize = 128;
 
 #[derive(Debug, Clone)]
 pub struct BatchEnv {

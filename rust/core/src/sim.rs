@@ -195,16 +195,8 @@ impl Simulator {
         self.fill_agents(false);
         let ego = self.ego.agent(&self.road);
         let dir = self.ego.tangent(&self.road);
-        let mut probe = self.filter.clone();
-        probe
-            .filter(&FilterInput {
-                ego: &ego,
-                dir,
-                others: &self.agents,
-                u_nominal: 0.0,
-                alpha_nominal: None,
-            })
-            .alpha_min
+        self.filter
+            .alpha_min_at(&ego, &dir, &self.agents)
             .is_finite()
     }
 

@@ -1,0 +1,41 @@
+//! Steps one env many times; a target for `perf record` / `valgrind --tool=callgrind`.
+//! `cargo run -p safemerge-core --release --example profile_env -- 1000000`
+use safemerge_core::{EnvConfig, MergeEnv, Scenario};
+
+fn main() {
+    let steps: usize = std::env::args()
+        .nth(1)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(1_000_000);
+    let mut env = MergeEnv::new(
+        Scenario::named("random").unwrap(),
+        None,
+        EnvConfig::default(),
+        0,
+    )
+    .unwrap();
+    let mut obs = vec![0.0f32; env.obs_dim()];
+    env.reset(Some(0), &mut obs);
+    let t0 = std::time::Instant::now();
+    let mut acc = 0.0;
+    for k in 0..steps {
+        let a = [((k * 7) % 11) as f64 / 5.0 - 1.0];
+        let tr = env.step_unchecked(&a, &mut obs);
+        acc += tr.reward;
+        if tr.terminated || tr.truncated {
+            env.reset(None, &mut obs);
+        }
+    }
+    let dt = t0.elapsed().as_secs_f64();
+    println!(
+        "{steps} steps in {dt:.3} s: {:.1} ns/step (checksum {acc:.3})",
+        dt * 1e9 / steps as f64
+    );
+    let resets = 20_000;
+    let t0 = std::time::Instant::now();
+    for _ in 0..resets {
+        env.reset(None, &mut obs);
+    }
+    let dt = t0.elapsed().as_secs_f64();
+    println!("{resets} resets: {:.2} us/reset", dt * 1e6 / resets as f64);
+}
