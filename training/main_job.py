@@ -20,7 +20,7 @@ from training.policies import BASELINES
 from training.train import format_timings, train
 
 
-def run(out: str | Path = "runs/main", timesteps: int = 100_000, episodes: int = 200, seed: int = 0, progress_bar: bool = True) -> dict:
+def run(out: str | Path = "runs/main", timesteps: int = 200_000, episodes: int = 500, seed: int = 0, progress_bar: bool = True) -> dict:
     """Train, evaluate, write everything under `out`; returns the summary (also in summary.json)."""
     out = Path(out)
     t0 = time.perf_counter()
@@ -49,14 +49,14 @@ def run(out: str | Path = "runs/main", timesteps: int = 100_000, episodes: int =
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--quick", action="store_true", help="smoke version: 4096 timesteps, 20 episodes")
-    p.add_argument("--timesteps", type=int, default=None, help="per training run (default 100000, 4096 with --quick)")
-    p.add_argument("--episodes", type=int, default=None, help="per evaluation cell (default 200, 20 with --quick)")
+    p.add_argument("--timesteps", type=int, default=None, help="per training run (default 200000, 4096 with --quick)")
+    p.add_argument("--episodes", type=int, default=None, help="per evaluation cell (default 500, 20 with --quick)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-progress", action="store_true", help="disable the progress bars")
     p.add_argument("--out", default="runs/main")
     args = p.parse_args(argv)
-    timesteps = args.timesteps or (4096 if args.quick else 100_000)
-    episodes = args.episodes or (20 if args.quick else 200)
+    timesteps = args.timesteps or (4096 if args.quick else 200_000)
+    episodes = args.episodes or (20 if args.quick else 500)
     run(args.out, timesteps, episodes, args.seed, progress_bar=not args.no_progress)
     return 0
 
