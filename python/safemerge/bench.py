@@ -118,32 +118,34 @@ def bench_cvxpy(seconds: float, repeats: int) -> float | None:
 def main(args) -> int:
     s, r = args.seconds, args.repeats
     print(f"machine: {platform.processor() or platform.machine()}, python {platform.python_version()}; median of {r} runs of {s:.1f} s")
-    rows = []
-    f = bench_filter(s, r)
-    rows.append(("filter calls/s (Python API, M=3)", f))
-    e = bench_env(s, r)
-    rows.append(("SafeMerge-v0 single env steps/s (gymnasium.make)", e))
+    results: dict[str, float] = {}
+
+    def row(label: str, value: float, fmt: str = ",.0f") -> float:
+        results[label] = value
+        print(f"{label:<58} {value:>14{fmt}}", flush=True)
+        return value
+
+    f = row("filter calls/s (Python API, M=3)", bench_filter(s, r))
+    e = row("SafeMerge-v0 single env steps/s (gymnasium.make)", bench_env(s, r))
     for filt in ("adaptive", "none"):
         for n in (1, 64, 1024, 4096):
-            rows.append((f"vector env steps/s, N={n}, filter={filt}", bench_vector(n, filt, s, r)))
+            row(f"vector env steps/s, N={n}, filter={filt}", bench_vector(n, filt, s, r))
     cp_single, cp_vec = bench_cartpole(s, r)
-    rows.append(("CartPole-v1 single env steps/s (peer)", cp_single))
-    rows.append(("CartPoleVectorEnv N=4096 steps/s (peer)", cp_vec))
+    row("CartPole-v1 single env steps/s (peer)", cp_single)
+    row("CartPoleVectorEnv N=4096 steps/s (peer)", cp_vec)
+    row("ratio SafeMerge single / CartPole single", e / cp_single, ".2f")
+    row("ratio SafeMerge vector / CartPole vector (N=4096)", results["vector env steps/s, N=4096, filter=adaptive"] / cp_vec, ".2f")
     hw = bench_highway(s, r)
-    cvx = bench_cvxpy(s, r)
-    for label, value in rows:
-        print(f"{label:<55} {value:>14,.0f}")
-    print(f"{'ratio SafeMerge single / CartPole single':<55} {e / cp_single:>14.2f}")
-    vec4096 = dict(rows)["vector env steps/s, N=4096, filter=adaptive"]
-    print(f"{'ratio SafeMerge vector / CartPole vector (N=4096)':<55} {vec4096 / cp_vec:>14.2f}")
     if hw is not None:
-        print(f"{'highway-env merge-v0 steps/s (peer, 1 s simulated)':<55} {hw:>14,.1f}")
-        print(f"{'ratio per simulated second, SafeMerge single / highway':<55} {e * 0.1 / hw:>14.1f}")
+        row("highway-env merge-v0 steps/s (peer; 1 s simulated per step)", hw, ",.1f")
+        row("ratio per simulated second, SafeMerge single / highway", e * 0.1 / hw, ",.1f")
+        row("ratio per step, SafeMerge single / highway", e / hw, ",.1f")
     else:
         print("highway-env not installed (pip install '.[bench]'): peer skipped")
+    cvx = bench_cvxpy(s, r)
     if cvx is not None:
-        print(f"{'cvxpy CBF-QP solves/s (peer)':<55} {cvx:>14,.0f}")
-        print(f"{'ratio safemerge filter / cvxpy':<55} {f / cvx:>14.1f}")
+        row("cvxpy CBF-QP solves/s (peer, same 1-D QP)", cvx)
+        row("ratio safemerge filter / cvxpy", f / cvx, ",.1f")
     else:
         print("cvxpy not installed (pip install '.[bench]'): peer skipped")
     return 0
