@@ -2,8 +2,8 @@
 
 use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion};
 use safemerge_core::{
-    Agent, Autoreset, BatchEnv, BatchOut, EnvConfig, FilterConfig, FilterInput, MergeEnv,
-    SafetyFilter, Scenario, StepInfo, Vec2,
+    Agent, Autoreset, BatchEnv, EnvConfig, FilterConfig, FilterInput, MergeEnv, SafetyFilter,
+    Scenario, Vec2,
 };
 
 /// M other vehicles spread around the ego, some ahead, some behind, on the ramp and the main road.
@@ -72,30 +72,12 @@ fn batch_step(c: &mut Criterion) {
         let scn = Scenario::named("random").unwrap();
         let mut env =
             BatchEnv::new(n, scn, None, EnvConfig::default(), 0, Autoreset::NextStep).unwrap();
-        let d = env.obs_dim();
-        let (mut obs, mut fin) = (vec![0.0f32; n * d], vec![0.0f32; n * d]);
-        let (mut rew, mut term, mut trunc, mut flag) =
-            (vec![0.0; n], vec![false; n], vec![false; n], vec![false; n]);
-        let mut info = vec![StepInfo::default(); n];
+        let mut buf = env.buffers();
         let actions = vec![0.3; n];
-        env.reset(Some(0), &mut obs).unwrap();
+        env.reset(Some(0), &mut buf.obs).unwrap();
         g.throughput(criterion::Throughput::Elements(n as u64));
         g.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| {
-            b.iter(|| {
-                env.step(
-                    &actions,
-                    BatchOut {
-                        obs: &mut obs,
-                        reward: &mut rew,
-                        terminated: &mut term,
-                        truncated: &mut trunc,
-                        final_obs: &mut fin,
-                        reset_flag: &mut flag,
-                        info: &mut info,
-                    },
-                )
-                .unwrap()
-            })
+            b.iter(|| env.step(&actions, buf.out()).unwrap())
         });
     }
     g.finish();

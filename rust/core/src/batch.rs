@@ -31,6 +31,44 @@ pub struct BatchOut<'a> {
     pub info: &'a mut [StepInfo],
 }
 
+/// Owned output buffers sized for one batch; [`BatchBuffers::out`] lends them to [`BatchEnv::step`].
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct BatchBuffers {
+    pub obs: Vec<f32>,
+    pub final_obs: Vec<f32>,
+    pub reward: Vec<f64>,
+    pub terminated: Vec<bool>,
+    pub truncated: Vec<bool>,
+    pub reset_flag: Vec<bool>,
+    pub info: Vec<StepInfo>,
+}
+
+impl BatchBuffers {
+    pub fn new(n: usize, obs_dim: usize) -> Self {
+        BatchBuffers {
+            obs: vec![0.0; n * obs_dim],
+            final_obs: vec![0.0; n * obs_dim],
+            reward: vec![0.0; n],
+            terminated: vec![false; n],
+            truncated: vec![false; n],
+            reset_flag: vec![false; n],
+            info: vec![StepInfo::default(); n],
+        }
+    }
+
+    pub fn out(&mut self) -> BatchOut<'_> {
+        BatchOut {
+            obs: &mut self.obs,
+            reward: &mut self.reward,
+            terminated: &mut self.terminated,
+            truncated: &mut self.truncated,
+            final_obs: &mut self.final_obs,
+            reset_flag: &mut self.reset_flag,
+            info: &mut self.info,
+        }
+    }
+}
+
 /// Below this many envs per thread the batch steps sequentially (rayon's overhead would dominate).
 const MIN_PER_TASK: usize = 128;
 
@@ -86,6 +124,10 @@ impl BatchEnv {
     }
     pub fn envs(&self) -> &[MergeEnv] {
         &self.envs
+    }
+    /// Output buffers of the right sizes for this batch.
+    pub fn buffers(&self) -> BatchBuffers {
+        BatchBuffers::new(self.envs.len(), self.obs_dim)
     }
 
     fn check_len(&self, field: &str, len: usize, per_env: usize) -> Result<()> {

@@ -23,6 +23,6 @@ pub use sim::{Simulator, StepRecord, Trajectory};
 pub mod batch;
 pub mod env;
 
-pub use batch::{Autoreset, BatchEnv, BatchOut};
+pub use batch::{Autoreset, BatchBuffers, BatchEnv, BatchOut};
 pub use env::{ActionMode, EnvConfig, MergeEnv, RewardConfig, StepInfo, Transition};
 pub mod render;

@@ -1,8 +1,7 @@
 //! Simulator, env and batch: determinism, batch/single equivalence, scenario errors.
 
 use safemerge_core::{
-    Autoreset, BatchEnv, BatchOut, EnvConfig, Error, FilterConfig, FilterMode, MergeEnv, Scenario,
-    Simulator, StepInfo,
+    Autoreset, BatchEnv, EnvConfig, Error, FilterConfig, FilterMode, MergeEnv, Scenario, Simulator,
 };
 
 #[test]
@@ -55,43 +54,31 @@ fn batch_env_i_is_the_single_env_seeded_seed_plus_i() {
     let mut singles: Vec<MergeEnv> = (0..n)
         .map(|i| MergeEnv::new(scn.clone(), None, cfg, seed + i as u64).unwrap())
         .collect();
-    let (mut obs, mut fin) = (vec![0.0f32; n * d], vec![0.0f32; n * d]);
-    let (mut rew, mut term, mut trunc, mut flag) =
-        (vec![0.0; n], vec![false; n], vec![false; n], vec![false; n]);
-    let mut info = vec![StepInfo::default(); n];
-    batch.reset(Some(seed), &mut obs).unwrap();
+    let mut buf = batch.buffers();
+    batch.reset(Some(seed), &mut buf.obs).unwrap();
     let mut single_obs = vec![0.0f32; d];
     let mut ended = 0;
     for k in 0..600 {
         let actions: Vec<f64> = (0..n)
             .map(|i| ((k * 7 + i * 3) % 11) as f64 / 5.0 - 1.0)
             .collect();
-        batch
-            .step(
-                &actions,
-                BatchOut {
-                    obs: &mut obs,
-                    reward: &mut rew,
-                    terminated: &mut term,
-                    truncated: &mut trunc,
-                    final_obs: &mut fin,
-                    reset_flag: &mut flag,
-                    info: &mut info,
-                },
-            )
-            .unwrap();
+        batch.step(&actions, buf.out()).unwrap();
+        let b = &buf;
         for (i, e) in singles.iter_mut().enumerate() {
             let tr = e.step(&actions[i..i + 1], &mut single_obs).unwrap();
-            assert_eq!(rew[i].to_bits(), tr.reward.to_bits());
-            assert_eq!((term[i], trunc[i]), (tr.terminated, tr.truncated));
+            assert_eq!(b.reward[i].to_bits(), tr.reward.to_bits());
+            assert_eq!(
+                (b.terminated[i], b.truncated[i]),
+                (tr.terminated, tr.truncated)
+            );
             if tr.terminated || tr.truncated {
-                assert!(flag[i]);
-                assert_eq!(&fin[i * d..(i + 1) * d], &single_obs[..]);
+                assert!(b.reset_flag[i]);
+                assert_eq!(&b.final_obs[i * d..(i + 1) * d], &single_obs[..]);
                 e.reset(None, &mut single_obs);
                 ended += 1;
             }
             assert_eq!(
-                &obs[i * d..(i + 1) * d],
+                &b.obs[i * d..(i + 1) * d],
                 &single_obs[..],
                 "env {i} step {k}"
             );
@@ -105,27 +92,10 @@ fn bad_actions_leave_the_batch_untouched() {
     let scn = Scenario::named("random").unwrap();
     let mut batch =
         BatchEnv::new(3, scn, None, EnvConfig::default(), 0, Autoreset::NextStep).unwrap();
-    let d = batch.obs_dim();
-    let (mut obs, mut fin) = (vec![0.0f32; 3 * d], vec![0.0f32; 3 * d]);
-    let (mut rew, mut term, mut trunc, mut flag) =
-        (vec![0.0; 3], vec![false; 3], vec![false; 3], vec![false; 3]);
-    let mut info = vec![StepInfo::default(); 3];
-    batch.reset(Some(0), &mut obs).unwrap();
+    let mut buf = batch.buffers();
+    batch.reset(Some(0), &mut buf.obs).unwrap();
     let before: Vec<f64> = batch.envs().iter().map(|e| e.sim().ego().s).collect();
-    let err = batch
-        .step(
-            &[0.0, f64::NAN, 0.0],
-            BatchOut {
-                obs: &mut obs,
-                reward: &mut rew,
-                terminated: &mut term,
-                truncated: &mut trunc,
-                final_obs: &mut fin,
-                reset_flag: &mut flag,
-                info: &mut info,
-            },
-        )
-        .unwrap_err();
+    let err = batch.step(&[0.0, f64::NAN, 0.0], buf.out()).unwrap_err();
     assert!(err.to_string().contains("actions[1, 0]"), "{err}");
     let after: Vec<f64> = batch.envs().iter().map(|e| e.sim().ego().s).collect();
     assert_eq!(before, after);

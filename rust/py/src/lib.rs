@@ -669,13 +669,7 @@ impl PyMergeEnv {
 #[pyclass(module = "safemerge._core", name = "BatchEnv")]
 pub struct PyBatchEnv {
     inner: core::BatchEnv,
-    obs: Vec<f32>,
-    final_obs: Vec<f32>,
-    reward: Vec<f64>,
-    terminated: Vec<bool>,
-    truncated: Vec<bool>,
-    reset_flag: Vec<bool>,
-    info: Vec<core::StepInfo>,
+    buf: core::BatchBuffers,
 }
 
 #[pymethods]
@@ -698,17 +692,8 @@ impl PyBatchEnv {
         };
         let (scn, f, e) = env_parts(scenario, filter, env)?;
         let inner = core::BatchEnv::new(num_envs, scn, Some(f), e, seed, mode).map_err(py_err)?;
-        let (n, d) = (inner.len(), inner.obs_dim());
-        Ok(PyBatchEnv {
-            inner,
-            obs: vec![0.0; n * d],
-            final_obs: vec![0.0; n * d],
-            reward: vec![0.0; n],
-            terminated: vec![false; n],
-            truncated: vec![false; n],
-            reset_flag: vec![false; n],
-            info: vec![core::StepInfo::default(); n],
-        })
+        let buf = inner.buffers();
+        Ok(PyBatchEnv { inner, buf })
     }
 
     /// Resets all envs (env i with seed + i), or only those in `mask`. Returns obs (N, obs_dim).
@@ -721,7 +706,7 @@ impl PyBatchEnv {
     ) -> PyResult<Bound<'py, PyArray2<f32>>> {
         match mask {
             None => {
-                let (inner, obs) = (&mut self.inner, &mut self.obs);
+                let (inner, obs) = (&mut self.inner, &mut self.buf.obs);
                 py.allow_threads(|| inner.reset(seed, obs))
                     .map_err(py_err)?;
             }
@@ -732,7 +717,7 @@ impl PyBatchEnv {
                     )
                 })?;
                 self.inner
-                    .reset_masked(seed, &m, &mut self.obs)
+                    .reset_masked(seed, &m, &mut self.buf.obs)
                     .map_err(py_err)?;
             }
         }
@@ -756,41 +741,19 @@ impl PyBatchEnv {
         Bound<'py, PyDict>,
     )> {
         let a = flat("actions", actions)?;
-        let PyBatchEnv {
-            inner,
-            obs,
-            final_obs,
-            reward,
-            terminated,
-            truncated,
-            reset_flag,
-            info,
-        } = self;
-        py.allow_threads(|| {
-            inner.step(
-                &a,
-                core::BatchOut {
-                    obs,
-                    reward,
-                    terminated,
-                    truncated,
-                    final_obs,
-                    reset_flag,
-                    info,
-                },
-            )
-        })
-        .map_err(py_err)?;
+        let PyBatchEnv { inner, buf } = self;
+        py.allow_threads(|| inner.step(&a, buf.out()))
+            .map_err(py_err)?;
         let (n, d) = (self.inner.len(), self.inner.obs_dim());
-        let infos = batch_info(py, &self.info)?;
+        let b = &self.buf;
         Ok((
             self.obs_array(py)?,
-            PyArray1::from_slice(py, &self.reward),
-            PyArray1::from_slice(py, &self.terminated),
-            PyArray1::from_slice(py, &self.truncated),
-            PyArray1::from_slice(py, &self.final_obs).reshape([n, d])?,
-            PyArray1::from_slice(py, &self.reset_flag),
-            infos,
+            PyArray1::from_slice(py, &b.reward),
+            PyArray1::from_slice(py, &b.terminated),
+            PyArray1::from_slice(py, &b.truncated),
+            PyArray1::from_slice(py, &b.final_obs).reshape([n, d])?,
+            PyArray1::from_slice(py, &b.reset_flag),
+            batch_info(py, &b.info)?,
         ))
     }
 
@@ -803,7 +766,7 @@ impl PyBatchEnv {
         seed: Option<u64>,
     ) -> PyResult<Bound<'py, PyArray2<f32>>> {
         self.inner
-            .reset_env(index, seed, &mut self.obs)
+            .reset_env(index, seed, &mut self.buf.obs)
             .map_err(py_err)?;
         self.obs_array(py)
     }
@@ -828,7 +791,7 @@ impl PyBatchEnv {
 
 impl PyBatchEnv {
     fn obs_array<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f32>>> {
-        PyArray1::from_slice(py, &self.obs).reshape([self.inner.len(), self.inner.obs_dim()])
+        PyArray1::from_slice(py, &self.buf.obs).reshape([self.inner.len(), self.inner.obs_dim()])
     }
 }
 
