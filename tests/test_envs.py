@@ -12,8 +12,8 @@ from safemerge.envs import SafeMergeVectorEnv
 
 @pytest.mark.parametrize("env_id", list(sm.ENV_IDS))
 def test_gymnasium_check_env(env_id):
-    env = gym.make(env_id)
-    check_env(env.unwrapped, skip_render_check=True)
+    env = gym.make(env_id, render_mode="rgb_array")
+    check_env(env.unwrapped)
     assert env.spec.max_episode_steps == sm.load_scenario(sm.ENV_IDS[env_id])["steps"]
 
 
@@ -137,6 +137,18 @@ def test_render_rgb_array():
     frame = env.render()
     assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
     assert len(np.unique(frame.reshape(-1, 3), axis=0)) > 3  # road, grass, vehicles
+
+
+def test_vector_render_and_sb3_images():
+    from safemerge.sb3 import make_vec_env
+
+    venv = SafeMergeVectorEnv(3, render_mode="rgb_array")
+    venv.reset(seed=0)
+    frames = venv.render()
+    assert len(frames) == 3 and all(f.dtype == np.uint8 and f.shape[2] == 3 for f in frames)
+    assert not np.array_equal(frames[0], frames[1])  # different starts
+    images = make_vec_env(2, seed=0).get_images()
+    assert len(images) == 2 and images[0].ndim == 3
 
 
 def test_nan_action_raises_and_leaves_env_unchanged():

@@ -269,7 +269,11 @@ class SafeMergeVectorEnv(VectorEnv):
         return obs, reward, terminated, truncated, info
 
     def render(self):
-        return None
+        """A tuple of every sub-env's RGB frame (render_mode="rgb_array"), as SyncVectorEnv does."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
+            return None
+        return tuple(self._core.render_env(i) for i in range(self.num_envs))
 
 
 def _with_steps(scenario, steps: int):

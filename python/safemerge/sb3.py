@@ -76,7 +76,7 @@ class SafeMergeVecEnv(VecEnv):
         return [False for _ in self._get_indices(indices)]
 
     def get_images(self) -> Sequence[Optional[np.ndarray]]:
-        return [None for _ in range(self.num_envs)]
+        return [self._core.render_env(i) for i in range(self.num_envs)]
 
     def _get_indices(self, indices: VecEnvIndices) -> Iterable[int]:
         if indices is None:

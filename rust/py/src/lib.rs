@@ -552,6 +552,18 @@ fn env_parts(
     Ok((scn, fcfg, ecfg))
 }
 
+fn render_array<'py>(
+    py: Python<'py>,
+    sim: &core::Simulator,
+) -> PyResult<Bound<'py, numpy::PyArray3<u8>>> {
+    let img = core::render::render(sim);
+    PyArray1::from_vec(py, img).reshape([
+        core::render::HEIGHT as usize,
+        core::render::WIDTH as usize,
+        3,
+    ])
+}
+
 /// (obs, reward, terminated, truncated, info), Gymnasium's step tuple.
 type EnvStep<'py> = (
     Bound<'py, PyArray1<f32>>,
@@ -624,12 +636,7 @@ impl PyMergeEnv {
 
     /// A top-down RGB picture of the current state, shape (H, W, 3), uint8.
     fn render<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, numpy::PyArray3<u8>>> {
-        let img = core::render::render(self.inner.sim());
-        PyArray1::from_vec(py, img).reshape([
-            core::render::HEIGHT as usize,
-            core::render::WIDTH as usize,
-            3,
-        ])
+        render_array(py, self.inner.sim())
     }
 
     /// The current state as a simulator record dict (positions, distances, …).
@@ -755,6 +762,21 @@ impl PyBatchEnv {
             PyArray1::from_slice(py, &b.reset_flag),
             batch_info(py, &b.info)?,
         ))
+    }
+
+    /// A top-down RGB picture of env `index`, shape (H, W, 3), uint8.
+    fn render_env<'py>(
+        &self,
+        py: Python<'py>,
+        index: usize,
+    ) -> PyResult<Bound<'py, numpy::PyArray3<u8>>> {
+        let env = self.inner.envs().get(index).ok_or_else(|| {
+            PyValueError::new_err(format!(
+                "invalid value for `index`: {index} (expected index < {})",
+                self.inner.len()
+            ))
+        })?;
+        render_array(py, env.sim())
     }
 
     /// Resets env `index` alone with its own seed.
