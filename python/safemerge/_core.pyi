@@ -131,3 +131,32 @@ class BatchEnv:
 
 def scenario_names() -> list[str]: ...
 def load_scenario(scenario: Scenario) -> dict[str, Any]: ...
+
+# Experiments (docs/experiments.md)
+def validity_study(
+    scenario: Scenario,
+    trials: int,
+    seed: int = 0,
+    alpha_range: tuple[float, float] = (0.1, 15.0),
+    u_nominal_range: Optional[tuple[float, float]] = None,
+    fallback: str = "least_violation",
+    chunk: int = 500,
+    progress: Optional[Callable[[int], Any]] = None,
+) -> dict[str, Any]: ...
+def validity_trial_trace(
+    scenario: Scenario,
+    index: int,
+    seed: int = 0,
+    alpha_range: tuple[float, float] = (0.1, 15.0),
+    u_nominal_range: Optional[tuple[float, float]] = None,
+    fallback: str = "least_violation",
+) -> dict[str, Any]: ...
+def trace(
+    scenario: Scenario,
+    u_nominal: Optional[float] = None,
+    alpha_nominal: Optional[float] = None,
+    fallback: str = "least_violation",
+    steps: Optional[int] = None,
+    stop_at_end: bool = False,
+    seed: int = 0,
+) -> dict[str, npt.NDArray[Any]]: ...

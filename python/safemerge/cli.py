@@ -62,6 +62,17 @@ def main(argv=None) -> int:
     b.add_argument("--repeats", type=int, default=5)
     b.set_defaults(func=_bench)
 
+    e = sub.add_parser("experiment", help="reproduce an experiment of the paper's Section IV: print its tables, write its figures")
+    e.add_argument("name", choices=["validity", "fixed_vs_adaptive", "alpha", "initial_conditions", "beyond", "all"])
+    e.add_argument("--trials", type=int, default=None, help="trials of the validity study (default: 400; beyond: 100000)")
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--out", default="docs/figures", help="directory for the PNG figures ('' to write none)")
+    e.add_argument("--chance", default="exact", choices=["exact", "paper", "all"], help="validity: chance-constraint form")
+    e.add_argument("--mode", default="adaptive", choices=["none", "fixed", "paper", "adaptive", "all"], help="validity: filter mode")
+    e.add_argument("--alpha-range", type=float, nargs=2, default=None, metavar=("LO", "HI"), help="validity: range of the nominal alpha (default 0.1 1.0)")
+    e.add_argument("--sample", type=int, default=60, help="validity: trials drawn in the figure")
+    e.set_defaults(func=lambda a: __import__("safemerge.experiments", fromlist=["main"]).main(a))
+
     args = p.parse_args(argv)
     return int(args.func(args) or 0)
 

@@ -25,4 +25,5 @@ pub mod env;
 
 pub use batch::{Autoreset, BatchBuffers, BatchEnv, BatchOut};
 pub use env::{ActionMode, EnvConfig, MergeEnv, RewardConfig, StepInfo, Transition};
+pub mod experiments;
 pub mod render;

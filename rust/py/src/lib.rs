@@ -9,6 +9,7 @@ use core::{Agent, Mat2, Vec2};
 use safemerge_core as core;
 
 mod convert;
+mod experiments;
 use convert::*;
 
 /// Maps the core's error to Python: `ValueError` naming the field and value, `RuntimeError` for
@@ -862,6 +863,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyBatchEnv>()?;
     m.add_function(wrap_pyfunction!(scenario_names, m)?)?;
     m.add_function(wrap_pyfunction!(load_scenario, m)?)?;
+    experiments::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }
