@@ -19,7 +19,6 @@ from typing import Iterable, Optional, Sequence
 import numpy as np
 
 import safemerge as sm
-from safemerge._config import env_config, filter_overrides
 
 from training.policies import BASELINES, V_SCALE, Policy, make_policy
 
@@ -40,7 +39,7 @@ METRICS = {
 
 def run_cell(policy: Policy, filter_mode: str, episodes: int, seed: int, scenario: str = "random") -> dict:
     """The metrics of `policy` under `filter_mode` over `episodes` seeded episodes."""
-    env = sm.BatchEnv(episodes, scenario, filter_overrides(filter_mode), env_config(policy.action), seed, "same_step")
+    env = sm.BatchEnv(episodes, scenario, *sm.core_configs(filter=filter_mode, action=policy.action), seed, "same_step")
     dt = float(sm.load_scenario(scenario)["filter"]["dt"])
     obs = env.reset(seed)
     active = np.ones(episodes, dtype=bool)
@@ -127,7 +126,7 @@ def plot_bars(rows: Sequence[dict], path: Path) -> None:
 
 def rollout_example(policy: Policy, filter_mode: str, seed: int, scenario: str = "random") -> dict:
     """One episode through `safemerge.MergeEnv`: time, smallest distance, alpha, alpha_min."""
-    env = sm.MergeEnv(scenario, filter_overrides(filter_mode), env_config(policy.action), seed)
+    env = sm.MergeEnv(scenario, *sm.core_configs(filter=filter_mode, action=policy.action), seed)
     obs = env.reset(seed)
     trace = {"t": [], "distance": [], "alpha": [], "alpha_min": []}
     for step in range(env.max_episode_steps):

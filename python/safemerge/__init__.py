@@ -18,6 +18,7 @@ from ._core import (
     load_scenario,
     scenario_names,
 )
+from ._config import core_configs
 from ._registration import ENV_IDS, register_envs
 
 register_envs()
@@ -30,6 +31,7 @@ __all__ = [
     "SafetyFilter",
     "Simulator",
     "__version__",
+    "core_configs",
     "load_scenario",
     "scenario_names",
 ]

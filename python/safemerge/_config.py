@@ -34,3 +34,18 @@ def env_config(
         "k_nearest": int(k_nearest),
         "reward": dict(reward or {}),
     }
+
+
+FILTER_KEYS = ("filter", "alpha", "eta", "r_safe", "chance")
+ENV_KEYS = ("action", "alpha_range", "k_nearest", "reward")
+
+
+def core_configs(**kwargs: Any) -> tuple[dict, dict]:
+    """The keywords of `gymnasium.make("SafeMerge-v0", ...)` (but `scenario` and `render_mode`)
+    split into the (filter, env) dicts that `safemerge.MergeEnv` and `safemerge.BatchEnv` take."""
+    unknown = set(kwargs) - set(FILTER_KEYS) - set(ENV_KEYS)
+    if unknown:
+        raise ValueError(f"invalid keyword arguments: {sorted(unknown)} (expected some of {FILTER_KEYS + ENV_KEYS})")
+    f = filter_overrides(**{k: kwargs[k] for k in FILTER_KEYS if k in kwargs})
+    e = env_config(**{k: kwargs[k] for k in ENV_KEYS if k in kwargs})
+    return f, e

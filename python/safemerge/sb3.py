@@ -9,10 +9,7 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
 from . import _core
-from ._config import env_config, filter_overrides
-
-_FILTER_KEYS = ("filter", "alpha", "eta", "r_safe", "chance")
-_ENV_KEYS = ("action", "alpha_range", "k_nearest", "reward")
+from ._config import core_configs
 
 
 class SafeMergeVecEnv(VecEnv):
@@ -20,17 +17,13 @@ class SafeMergeVecEnv(VecEnv):
     `gymnasium.make("SafeMerge-v0", ...)`. Infos carry `terminal_observation` and
     `TimeLimit.truncated` on the step an episode ends, as SB3 expects."""
 
-    def __init__(self, n_envs: int, scenario: Any = "random", **kwargs: Any):
-        unknown = set(kwargs) - set(_FILTER_KEYS) - set(_ENV_KEYS) - {"render_mode"}
-        if unknown:
-            raise ValueError(f"invalid keyword arguments for make_vec_env: {sorted(unknown)}")
+    def __init__(self, n_envs: int, scenario: Any = "random", render_mode: Optional[str] = None, **kwargs: Any):
         if not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
             raise ValueError(f"invalid value for `n_envs`: {n_envs!r} (expected an int >= 1)")
-        f = filter_overrides(**{k: kwargs[k] for k in _FILTER_KEYS if k in kwargs})
-        e = env_config(**{k: kwargs[k] for k in _ENV_KEYS if k in kwargs})
+        f, e = core_configs(**kwargs)
         self._core = _core.BatchEnv(int(n_envs), scenario, f, e, 0, "same_step")
         self.env_kwargs = {"scenario": scenario, **kwargs}
-        self.render_mode = None
+        self.render_mode = render_mode
         obs_space = spaces.Box(-1.0, 1.0, (self._core.obs_dim,), np.float32)
         act_space = spaces.Box(-1.0, 1.0, (self._core.action_dim,), np.float32)
         super().__init__(int(n_envs), obs_space, act_space)
