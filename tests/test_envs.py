@@ -214,3 +214,12 @@ def test_info_keys():
     for key in ("u_nominal", "u_safe", "alpha", "alpha_min", "filter_active", "feasible", "min_distance", "cost", "collision", "success"):
         assert key in info
     assert info["cost"] in (0.0, 1.0)
+
+
+def test_human_render_mode_opens_and_closes_a_window():
+    pytest.importorskip("pygame")
+    env = gym.make("SafeMerge-v0", render_mode="human")
+    env.reset(seed=0)
+    for _ in range(3):
+        assert env.step(env.action_space.sample())[0] in env.observation_space
+    env.close()

@@ -31,6 +31,14 @@ fn main() {
         "{steps} steps in {dt:.3} s: {:.1} ns/step (checksum {acc:.3})",
         dt * 1e9 / steps as f64
     );
+    println!(
+        "size_of: MergeEnv {} B, Simulator {} B, Scenario {} B, SafetyFilter {} B, ChaCha8Rng {} B",
+        std::mem::size_of::<MergeEnv>(),
+        std::mem::size_of::<safemerge_core::Simulator>(),
+        std::mem::size_of::<Scenario>(),
+        std::mem::size_of::<safemerge_core::SafetyFilter>(),
+        std::mem::size_of::<rand_chacha::ChaCha8Rng>()
+    );
     let resets = 20_000;
     let t0 = std::time::Instant::now();
     for _ in 0..resets {

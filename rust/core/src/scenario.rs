@@ -355,8 +355,9 @@ impl RandomConfig {
         Ok(())
     }
 
-    /// Draws one start: the ego and the vehicles of a scenario.
-    pub fn sample<R: Rng>(&self, rng: &mut R) -> (EgoConfig, Vec<VehicleConfig>) {
+    /// Draws one start: returns the ego and writes the vehicles into `vehicles` (cleared first,
+    /// so callers can reuse one buffer).
+    pub fn sample_into<R: Rng>(&self, rng: &mut R, vehicles: &mut Vec<VehicleConfig>) -> EgoConfig {
         let mut u = |[a, b]: [f64; 2]| if a < b { rng.random_range(a..b) } else { a };
         let ego = EgoConfig {
             s: u(self.ego_s),
@@ -367,7 +368,7 @@ impl RandomConfig {
         let mut u = |[a, b]: [f64; 2]| if a < b { rng.random_range(a..b) } else { a };
         let speed = u(self.merging_v);
         let mut s = u(self.first_s);
-        let mut vehicles = Vec::with_capacity(n + 1);
+        vehicles.clear();
         for _ in 0..n {
             let std = u(self.noise_std);
             vehicles.push(VehicleConfig {
@@ -397,7 +398,7 @@ impl RandomConfig {
                 noise: NoiseConfig::default(),
             });
         }
-        (ego, vehicles)
+        ego
     }
 }
 

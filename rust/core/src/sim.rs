@@ -8,7 +8,7 @@ use crate::driver::DriverKind;
 use crate::error::{check_finite, Error, Result};
 use crate::filter::{FilterConfig, FilterInput, FilterStep, SafetyFilter};
 use crate::road::Road;
-use crate::scenario::Scenario;
+use crate::scenario::{Scenario, VehicleConfig};
 use crate::vehicle::Vehicle;
 
 /// What one step did and where it left the world.
@@ -43,6 +43,8 @@ pub struct Simulator {
     agents: Vec<Agent>,
     human_acc: Vec<f64>,
     distances: Vec<f64>,
+    /// Scratch: the vehicle configurations of the current start.
+    sampled: Vec<VehicleConfig>,
     last: StepRecord,
 }
 
@@ -67,6 +69,7 @@ impl Simulator {
             agents: Vec::new(),
             human_acc: Vec::new(),
             distances: Vec::new(),
+            sampled: Vec::new(),
             last: StepRecord::default(),
         };
         sim.reset(Some(seed));
@@ -115,26 +118,22 @@ impl Simulator {
         self.filter.reset();
         self.steps_done = 0;
         self.started = true;
+        // The vehicle buffers are reused across resets: a batch of envs keeps its memory where
+        // it was first allocated, which matters for cache locality at thousands of envs.
+        let mut configs = std::mem::take(&mut self.sampled);
         if let Some(rc) = self.scenario.random {
             for _ in 0..rc.max_tries {
-                let (ego, vehicles) = rc.sample(&mut self.rng);
-                self.place(
-                    Vehicle::ego(&ego),
-                    vehicles.iter().map(Vehicle::from_config).collect(),
-                );
+                let ego = rc.sample_into(&mut self.rng, &mut configs);
+                self.place(Vehicle::ego(&ego), &configs);
                 if self.recoverable() {
                     break;
                 }
             }
         } else {
-            let vehicles = self
-                .scenario
-                .vehicles
-                .iter()
-                .map(Vehicle::from_config)
-                .collect();
-            self.place(Vehicle::ego(&self.scenario.ego), vehicles);
+            configs.clone_from(&self.scenario.vehicles);
+            self.place(Vehicle::ego(&self.scenario.ego), &configs);
         }
+        self.sampled = configs;
         self.last = StepRecord {
             min_distance: self.min_distance(),
             ego_s: self.ego.s,
@@ -148,9 +147,10 @@ impl Simulator {
         };
     }
 
-    fn place(&mut self, ego: Vehicle, others: Vec<Vehicle>) {
+    fn place(&mut self, ego: Vehicle, configs: &[VehicleConfig]) {
         self.ego = ego;
-        self.others = others;
+        self.others.clear();
+        self.others.extend(configs.iter().map(Vehicle::from_config));
         self.update_distances();
     }
 
