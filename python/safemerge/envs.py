@@ -68,8 +68,10 @@ _DOC = """
     vehicles, the first at s in [-80, -40] m, bumper gaps in [12, 35] m, a common speed in [16, 24]
     m/s (each +-1 m/s), noise standard deviation in [0.05, 0.3] m/s per axis; with probability 0.3
     a main-road lead vehicle 30 to 60 m ahead at 18 to 25 m/s (see `envs/random.toml`). Starts are
-    resampled until recoverable: every distance above r_safe + one vehicle length and a finite
-    smallest feasible alpha. The paper-scenario ids start from their scenario file in `envs/paper/`.
+    resampled until recoverable: every distance above r_safe + one vehicle length, a finite
+    smallest feasible alpha, and along the path every vehicle escapable at U_max (if behind) or
+    yieldable at U_min (if ahead) with r_safe to spare. The nominal alpha_bar is 0.5. The
+    paper-scenario ids start from their scenario file in `envs/paper/`.
 
     ## Episode End
 
