@@ -66,23 +66,30 @@ pub struct PySafetyFilter {
     inner: core::SafetyFilter,
 }
 
-/// Per-vehicle arrays of a filter call.
-fn term_arrays(
-    py: Python<'_>,
-    terms: &[core::PairTerm],
-    alpha: f64,
-    lo: f64,
-    hi: f64,
-) -> [Py<PyArray1<f64>>; 5] {
-    let col =
-        |f: &dyn Fn(&core::PairTerm) -> f64| PyArray1::from_iter(py, terms.iter().map(f)).unbind();
-    [
-        col(&|t| t.a),
-        col(&|t| t.b(alpha)),
-        col(&|t| t.h),
-        col(&|t| t.boundary_alphas(lo, hi).0),
-        col(&|t| t.boundary_alphas(lo, hi).1),
-    ]
+impl FilterResult {
+    /// The result of one call: `u` is the applied action (float or (2,) array), `step` the
+    /// decision, `terms` the per-vehicle terms (b at the α used, boundary values on [lo, hi]).
+    fn new(py: Python<'_>, u: PyObject, step: &core::FilterStep, terms: &[core::PairTerm]) -> Self {
+        let col = |f: &dyn Fn(&core::PairTerm) -> f64| {
+            PyArray1::from_iter(py, terms.iter().map(f)).unbind()
+        };
+        let (alpha, lo, hi) = (step.alpha, step.lo, step.hi);
+        FilterResult {
+            u,
+            alpha,
+            alpha_min: step.alpha_min,
+            feasible: step.feasible,
+            active: step.active,
+            alpha_dt_exceeds: step.alpha_dt_exceeds,
+            lo,
+            hi,
+            a: col(&|t| t.a),
+            b: col(&|t| t.b(alpha)),
+            h: col(&|t| t.h),
+            alpha_feasible: col(&|t| t.boundary_alphas(lo, hi).0),
+            alpha_active: col(&|t| t.boundary_alphas(lo, hi).1),
+        }
+    }
 }
 
 #[pymethods]
@@ -166,22 +173,8 @@ impl PySafetyFilter {
             u_nominal,
             alpha_nominal,
         });
-        let [a, b, h, fea, act] = term_arrays(py, self.inner.terms(), step.alpha, step.lo, step.hi);
-        Ok(FilterResult {
-            u: step.u.into_pyobject(py)?.into_any().unbind(),
-            alpha: step.alpha,
-            alpha_min: step.alpha_min,
-            feasible: step.feasible,
-            active: step.active,
-            alpha_dt_exceeds: step.alpha_dt_exceeds,
-            lo: step.lo,
-            hi: step.hi,
-            a,
-            b,
-            h,
-            alpha_feasible: fea,
-            alpha_active: act,
-        })
+        let u = step.u.into_pyobject(py)?.into_any().unbind();
+        Ok(FilterResult::new(py, u, &step, self.inner.terms()))
     }
 
     /// The planar form (u ∈ R², per-axis bounds), Clarabel QP and bisection for α*.
@@ -220,25 +213,22 @@ impl PySafetyFilter {
             .inner
             .filter_planar(&ego, &others, u_nom, alpha_nominal)
             .map_err(py_err)?;
-        let (lo, hi) = (self.inner.config().u_min, self.inner.config().u_max);
-        let [a, b, h, fea, act] = term_arrays(py, self.inner.terms(), step.alpha, lo, hi);
-        Ok(FilterResult {
-            u: PyArray1::from_slice(py, &[step.u.x, step.u.y])
-                .into_any()
-                .unbind(),
+        let u = PyArray1::from_slice(py, &[step.u.x, step.u.y])
+            .into_any()
+            .unbind();
+        let c = self.inner.config();
+        // The planar decision in the 1-D record's shape; `u` is passed separately.
+        let decision = core::FilterStep {
+            u: f64::NAN,
             alpha: step.alpha,
             alpha_min: step.alpha_min,
             feasible: step.feasible,
             active: step.active,
             alpha_dt_exceeds: step.alpha_dt_exceeds,
-            lo,
-            hi,
-            a,
-            b,
-            h,
-            alpha_feasible: fea,
-            alpha_active: act,
-        })
+            lo: c.u_min,
+            hi: c.u_max,
+        };
+        Ok(FilterResult::new(py, u, &decision, self.inner.terms()))
     }
 
     /// Forgets the state of `paper` mode (the α predicted for the next step).
