@@ -1,5 +1,7 @@
 //! The ramp-merging simulator: the ego driven through the safety filter, human drivers around it.
 
+use std::sync::Arc;
+
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -32,7 +34,8 @@ pub struct StepRecord {
 /// A seeded simulator. One RNG stream per simulator; `reset(Some(seed))` is reproducible bit for bit.
 #[derive(Debug, Clone)]
 pub struct Simulator {
-    scenario: Scenario,
+    /// Shared by the clones of a batch: its hot fields stay in one place in the cache.
+    scenario: Arc<Scenario>,
     road: Road,
     filter: SafetyFilter,
     rng: ChaCha8Rng,
@@ -60,7 +63,7 @@ impl Simulator {
         let mut sim = Simulator {
             ego: Vehicle::ego(&scenario.ego),
             others: Vec::new(),
-            scenario,
+            scenario: Arc::new(scenario),
             road,
             filter,
             rng: ChaCha8Rng::seed_from_u64(seed),
