@@ -124,7 +124,7 @@ class BatchEnv:
         npt.NDArray[np.float64],
         npt.NDArray[np.bool_],
         npt.NDArray[np.bool_],
-        npt.NDArray[np.float32],
+        Optional[npt.NDArray[np.float32]],
         npt.NDArray[np.bool_],
         dict[str, npt.NDArray[Any]],
     ]: ...

@@ -125,6 +125,9 @@ impl BatchEnv {
     pub fn envs(&self) -> &[MergeEnv] {
         &self.envs
     }
+    pub fn autoreset(&self) -> Autoreset {
+        self.autoreset
+    }
     /// Output buffers of the right sizes for this batch.
     pub fn buffers(&self) -> BatchBuffers {
         BatchBuffers::new(self.envs.len(), self.obs_dim)

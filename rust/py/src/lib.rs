@@ -723,7 +723,7 @@ impl PyBatchEnv {
     }
 
     /// Steps all envs. Returns (obs, reward, terminated, truncated, final_obs, reset_flag, info),
-    /// info a dict of arrays.
+    /// info a dict of arrays; final_obs is None under "next_step" autoreset, where it is unused.
     #[allow(clippy::type_complexity)]
     fn step<'py>(
         &mut self,
@@ -734,7 +734,7 @@ impl PyBatchEnv {
         Bound<'py, PyArray1<f64>>,
         Bound<'py, PyArray1<bool>>,
         Bound<'py, PyArray1<bool>>,
-        Bound<'py, PyArray2<f32>>,
+        Option<Bound<'py, PyArray2<f32>>>,
         Bound<'py, PyArray1<bool>>,
         Bound<'py, PyDict>,
     )> {
@@ -749,7 +749,12 @@ impl PyBatchEnv {
             PyArray1::from_slice(py, &b.reward),
             PyArray1::from_slice(py, &b.terminated),
             PyArray1::from_slice(py, &b.truncated),
-            PyArray1::from_slice(py, &b.final_obs).reshape([n, d])?,
+            match self.inner.autoreset() {
+                core::Autoreset::SameStep => {
+                    Some(PyArray1::from_slice(py, &b.final_obs).reshape([n, d])?)
+                }
+                core::Autoreset::NextStep => None,
+            },
             PyArray1::from_slice(py, &b.reset_flag),
             batch_info(py, &b.info)?,
         ))
