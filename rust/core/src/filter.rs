@@ -304,7 +304,7 @@ impl SafetyFilter {
 
     /// The planar form (u ∈ R², per-axis bounds [U_min, U_max]; the paper's Theorem 1 before the
     /// reduction). The QP is solved by Clarabel and α* found by bisection on the monotone
-    /// feasibility. Speed limits are not applied (they are defined along a lane).
+    /// feasibility, each step checked exactly by [`qp::planar_feasible`]. Speed limits are not applied (they are defined along a lane).
     pub fn filter_planar(
         &mut self,
         ego: &Agent,
@@ -340,27 +340,33 @@ impl SafetyFilter {
             g_rows: rows.iter().map(|r| r.to_vec()).collect(),
             g: self.terms.iter().map(|t| t.b(alpha)).collect(),
         };
-        let feasible_at =
-            |alpha: f64| matches!(qp::solve_clarabel(&problem(alpha)), QpOutcome::Solved(_));
+        let mut g = vec![0.0; rows.len()];
+        let mut feasible_at = |alpha: f64| {
+            for (gk, t) in g.iter_mut().zip(&self.terms) {
+                *gk = t.b(alpha);
+            }
+            qp::planar_feasible(&rows, &g, lo, hi)
+        };
         let alpha_min = if self.terms.iter().any(|t| t.h <= 0.0) {
             f64::INFINITY
         } else {
-            bisect_alpha_min(feasible_at, alpha_nom)
+            bisect_alpha_min(&mut feasible_at, alpha_nom)
         };
         let alpha = if mode == FilterMode::Adaptive && alpha_min.is_finite() {
             alpha_nom.max(alpha_min)
         } else {
             alpha_nom
         };
-        let solved = match qp::solve_clarabel(&problem(alpha)) {
-            QpOutcome::Solved(x) => Some(Vec2::new(x[0].clamp(lo, hi), x[1].clamp(lo, hi))),
-            _ => None,
-        };
-        let feasible = solved.is_some();
-        let u = match (mode, solved) {
-            (FilterMode::None, _) => clipped,
-            (_, Some(u)) => u,
-            (_, None) => planar_least_violation(&rows, &self.terms, alpha, dt, lo, hi, u_nominal),
+        let feasible = feasible_at(alpha);
+        let u = if mode == FilterMode::None {
+            clipped
+        } else {
+            // At α = α* the set can be a single point, where an interior-point solver may not
+            // converge; least violation then finds that point.
+            match feasible.then(|| qp::solve_clarabel(&problem(alpha))) {
+                Some(QpOutcome::Solved(x)) => Vec2::new(x[0].clamp(lo, hi), x[1].clamp(lo, hi)),
+                _ => planar_least_violation(&rows, &self.terms, alpha, dt, lo, hi, u_nominal),
+            }
         };
         Ok(PlanarStep {
             u,
@@ -374,7 +380,7 @@ impl SafetyFilter {
 }
 
 /// The smallest α ≥ 0 with `feasible(α)`, for a monotone predicate; +∞ when even α = 1e12 fails.
-pub fn bisect_alpha_min(feasible: impl Fn(f64) -> bool, start: f64) -> f64 {
+pub fn bisect_alpha_min(mut feasible: impl FnMut(f64) -> bool, start: f64) -> f64 {
     if feasible(0.0) {
         return 0.0;
     }

@@ -165,6 +165,67 @@ pub fn least_violation(
     }
 }
 
+/// Whether {u ∈ [lo, hi]² : r_k·u ≤ g_k ∀k} is non-empty (up to rounding), exactly: for each
+/// u_x the rows bound u_y from below and above by lines in u_x, so the set is non-empty iff
+/// max(lower lines) − min(upper lines), a convex piecewise-linear function of u_x, is ≤ 0
+/// somewhere on the u_x interval; its minimum lies at an end or a breakpoint. O(K³), no solver.
+pub fn planar_feasible(rows: &[[f64; 2]], g: &[f64], lo: f64, hi: f64) -> bool {
+    let tol = REL_TOL * (1.0 + lo.abs() + hi.abs());
+    // Rows without a u_y part bound u_x alone.
+    let (mut xl, mut xh) = (lo, hi);
+    // Lines u_y ≥ c + s·u_x (lower) and u_y ≤ c + s·u_x (upper), as (c, s).
+    let mut lower = vec![(lo, 0.0)];
+    let mut upper = vec![(hi, 0.0)];
+    for (r, &gk) in rows.iter().zip(g) {
+        let [ax, ay] = *r;
+        if ay.abs() <= 1e-12 * ax.abs() || ay == 0.0 {
+            if ax > 0.0 {
+                xh = xh.min(gk / ax);
+            } else if ax < 0.0 {
+                xl = xl.max(gk / ax);
+            } else if gk < -tol {
+                return false;
+            }
+        } else if ay > 0.0 {
+            upper.push((gk / ay, -ax / ay));
+        } else {
+            lower.push((gk / ay, -ax / ay));
+        }
+    }
+    if xl > xh + tol {
+        return false;
+    }
+    if xl > xh {
+        let mid = 0.5 * (xl + xh);
+        (xl, xh) = (mid, mid);
+    }
+    let gap = |x: f64| {
+        let top = upper
+            .iter()
+            .map(|(c, s)| c + s * x)
+            .fold(f64::INFINITY, f64::min);
+        let bottom = lower
+            .iter()
+            .map(|(c, s)| c + s * x)
+            .fold(f64::NEG_INFINITY, f64::max);
+        bottom - top
+    };
+    let mut best = gap(xl).min(gap(xh));
+    for lines in [&lower, &upper] {
+        for (i, (ci, si)) in lines.iter().enumerate() {
+            for (cj, sj) in &lines[i + 1..] {
+                if si != sj {
+                    let x = (cj - ci) / (si - sj);
+                    if x > xl && x < xh {
+                        best = best.min(gap(x));
+                    }
+                }
+            }
+        }
+    }
+    best <= tol
+}
+
 /// A QP: minimize ‖x − x_nom‖² subject to lo ≤ x ≤ hi and G·x ≤ g (rows of G given densely).
 #[derive(Debug, Clone, PartialEq)]
 pub struct QpProblem {

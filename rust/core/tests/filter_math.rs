@@ -1088,3 +1088,61 @@ fn clarabel_regression_far_vehicle_rows() {
         o => panic!("{o:?}"),
     }
 }
+
+/// The exact planar feasibility check against Clarabel on random 2-D instances: the same verdict
+/// wherever the instance is not within 1e-6 of the boundary (measured by shrinking and growing
+/// every right-hand side by 1e-6 and requiring Clarabel to agree on both).
+#[test]
+fn planar_feasibility_matches_clarabel() {
+    use safemerge_core::qp::planar_feasible;
+    let mut rng = ChaCha8Rng::seed_from_u64(21);
+    let (mut agree, mut skipped, mut feasible_count) = (0, 0, 0);
+    for _ in 0..3000 {
+        let k = rng.random_range(1..=5);
+        let (lo, hi) = (-rng.random_range(1.0..8.0), rng.random_range(1.0..5.0));
+        let rows: Vec<[f64; 2]> = (0..k)
+            .map(|i| {
+                // Some rows without a u_y part, as for a vehicle straight ahead.
+                let ay = if i == 0 && rng.random_bool(0.2) {
+                    0.0
+                } else {
+                    rng.random_range(-8.0..8.0)
+                };
+                [rng.random_range(-8.0..8.0), ay]
+            })
+            .collect();
+        let g: Vec<f64> = (0..k).map(|_| rng.random_range(-30.0..30.0)).collect();
+        let clarabel_feasible = |shift: f64| {
+            let p = QpProblem {
+                x_nom: vec![0.0, 0.0],
+                lo: vec![lo; 2],
+                hi: vec![hi; 2],
+                g_rows: rows.iter().map(|r| r.to_vec()).collect(),
+                g: g.iter().map(|x| x + shift).collect(),
+            };
+            match solve_clarabel(&p) {
+                QpOutcome::Solved(_) => Some(true),
+                QpOutcome::Infeasible => Some(false),
+                QpOutcome::Failed(_) => None,
+            }
+        };
+        let (tight, loose) = (clarabel_feasible(-1e-6), clarabel_feasible(1e-6));
+        match (tight, loose) {
+            (Some(a), Some(b)) if a == b => {
+                assert_eq!(
+                    planar_feasible(&rows, &g, lo, hi),
+                    a,
+                    "rows {rows:?} g {g:?} box [{lo}, {hi}]"
+                );
+                agree += 1;
+                feasible_count += a as usize;
+            }
+            _ => skipped += 1,
+        }
+    }
+    assert!(skipped < 150, "too many boundary cases skipped: {skipped}");
+    assert!(
+        feasible_count > 300 && agree - feasible_count > 300,
+        "both verdicts must be exercised: {feasible_count} of {agree}"
+    );
+}
