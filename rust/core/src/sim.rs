@@ -13,6 +13,12 @@ use crate::road::Road;
 use crate::scenario::{Scenario, VehicleConfig};
 use crate::vehicle::Vehicle;
 
+thread_local! {
+    /// Scratch for the world-frame agents handed to the filter: per thread rather than per env,
+    /// so a batch of thousands of envs does not stream one such buffer each through the caches.
+    static AGENTS: std::cell::RefCell<Vec<Agent>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
 /// What one step did and where it left the world.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct StepRecord {
@@ -43,7 +49,6 @@ pub struct Simulator {
     others: Vec<Vehicle>,
     steps_done: usize,
     started: bool,
-    agents: Vec<Agent>,
     human_acc: Vec<f64>,
     distances: Vec<f64>,
     /// Scratch: the vehicle configurations of the current start.
@@ -69,7 +74,6 @@ impl Simulator {
             rng: ChaCha8Rng::seed_from_u64(seed),
             steps_done: 0,
             started: false,
-            agents: Vec::new(),
             human_acc: Vec::new(),
             distances: Vec::new(),
             sampled: Vec::new(),
@@ -195,23 +199,23 @@ impl Simulator {
         if !path_ok {
             return false;
         }
-        self.fill_agents(false);
         let ego = self.ego.agent(&self.road);
         let dir = self.ego.tangent(&self.road);
-        self.filter
-            .alpha_min_at(&ego, &dir, &self.agents)
-            .is_finite()
+        AGENTS.with_borrow_mut(|agents| {
+            self.fill_agents(agents, false);
+            self.filter.alpha_min_at(&ego, &dir, agents).is_finite()
+        })
     }
 
     /// World-frame agents of the other vehicles; with `with_acc`, their current accelerations.
-    fn fill_agents(&mut self, with_acc: bool) {
-        self.agents.clear();
+    fn fill_agents(&self, agents: &mut Vec<Agent>, with_acc: bool) {
+        agents.clear();
         for (i, m) in self.others.iter().enumerate() {
             let mut a = m.agent(&self.road);
             if with_acc {
                 a.acc = m.tangent(&self.road) * self.human_acc[i];
             }
-            self.agents.push(a);
+            agents.push(a);
         }
     }
 
@@ -266,15 +270,17 @@ impl Simulator {
     /// [`Self::step`] for inputs already checked (the batch hot path).
     pub fn step_unchecked(&mut self, u_nominal: f64, alpha_nominal: Option<f64>) -> StepRecord {
         self.compute_human_acc();
-        self.fill_agents(self.scenario.predict_others);
         let ego = self.ego.agent(&self.road);
         let dir = self.ego.tangent(&self.road);
-        let fs = self.filter.filter(&FilterInput {
-            ego: &ego,
-            dir,
-            others: &self.agents,
-            u_nominal,
-            alpha_nominal,
+        let fs = AGENTS.with_borrow_mut(|agents| {
+            self.fill_agents(agents, self.scenario.predict_others);
+            self.filter.filter(&FilterInput {
+                ego: &ego,
+                dir,
+                others: agents,
+                u_nominal,
+                alpha_nominal,
+            })
         });
         let (dt, tau) = (self.dt(), self.scenario.road.lane_keeping_tau);
         let (v_lo, v_hi) = (self.scenario.filter.v_min, self.scenario.filter.v_max);
