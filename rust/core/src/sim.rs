@@ -49,7 +49,6 @@ pub struct Simulator {
     others: Vec<Vehicle>,
     steps_done: usize,
     started: bool,
-    human_acc: Vec<f64>,
     distances: Vec<f64>,
     /// Scratch: the vehicle configurations of the current start.
     sampled: Vec<VehicleConfig>,
@@ -74,7 +73,6 @@ impl Simulator {
             rng: ChaCha8Rng::seed_from_u64(seed),
             steps_done: 0,
             started: false,
-            human_acc: Vec::new(),
             distances: Vec::new(),
             sampled: Vec::new(),
             last: StepRecord::default(),
@@ -210,20 +208,20 @@ impl Simulator {
     /// World-frame agents of the other vehicles; with `with_acc`, their current accelerations.
     fn fill_agents(&self, agents: &mut Vec<Agent>, with_acc: bool) {
         agents.clear();
-        for (i, m) in self.others.iter().enumerate() {
+        for m in &self.others {
             let mut a = m.agent(&self.road);
             if with_acc {
-                a.acc = m.tangent(&self.road) * self.human_acc[i];
+                a.acc = m.tangent(&self.road) * m.acc;
             }
             agents.push(a);
         }
     }
 
-    /// The human drivers' accelerations at the current state.
+    /// The human drivers' accelerations at the current state, into each vehicle's `acc`.
     fn compute_human_acc(&mut self) {
         let len = self.scenario.road.vehicle_length;
-        self.human_acc.clear();
-        for (i, m) in self.others.iter().enumerate() {
+        for i in 0..self.others.len() {
+            let m = &self.others[i];
             let a = match m.driver {
                 DriverKind::Constant => 0.0,
                 DriverKind::Idm => {
@@ -242,7 +240,7 @@ impl Simulator {
                     self.scenario.idm.accel(m.v, m.v_desired, leader)
                 }
             };
-            self.human_acc.push(a);
+            self.others[i].acc = a;
         }
     }
 
@@ -293,8 +291,16 @@ impl Simulator {
             tau,
             &mut self.rng,
         );
-        for (m, &a) in self.others.iter_mut().zip(&self.human_acc) {
-            m.advance(&self.road, a, dt, 0.0, f64::INFINITY, tau, &mut self.rng);
+        for m in self.others.iter_mut() {
+            m.advance(
+                &self.road,
+                m.acc,
+                dt,
+                0.0,
+                f64::INFINITY,
+                tau,
+                &mut self.rng,
+            );
         }
         self.steps_done += 1;
         self.update_distances();

@@ -17,6 +17,9 @@ pub struct Vehicle {
     pub d: f64,
     pub driver: DriverKind,
     pub v_desired: f64,
+    /// The driver model's acceleration for the coming step (m/s²; 0 for the ego, whose
+    /// acceleration comes from the filter).
+    pub acc: f64,
     pub noise_mean: Vec2,
     pub noise_cov: Mat2,
     /// Lower-triangular L with L·Lᵀ = Σ, for sampling.
@@ -50,6 +53,7 @@ impl Vehicle {
             d,
             driver,
             v_desired,
+            acc: 0.0,
             noise_mean: Vec2::new(n.mean[0], n.mean[1]),
             noise_cov: cov,
             noise_chol: psd_cholesky(&cov),
