@@ -29,10 +29,11 @@ class SafeMergeVecEnv(VecEnv):
         super().__init__(int(n_envs), obs_space, act_space)
         self._actions: Optional[np.ndarray] = None
         self._rng = np.random.default_rng()
+        self._core_seeded = False
 
     def reset(self):
         seed = self._seeds[0] if self._seeds and self._seeds[0] is not None else None
-        if seed is None and not getattr(self, "_core_seeded", False):
+        if seed is None and not self._core_seeded:
             seed = int(self._rng.integers(0, 2**63 - 1))
         obs = self._core.reset(seed)
         self._core_seeded = True

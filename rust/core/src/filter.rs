@@ -235,16 +235,25 @@ impl SafetyFilter {
 
     /// The exact smallest feasible α at a state, without filtering (no mode state is touched).
     pub fn alpha_min_at(&mut self, ego: &Agent, dir: &Vec2, others: &[Agent]) -> f64 {
+        self.terms_and_alpha_min(ego, dir, others).0
+    }
+
+    /// Computes the terms and returns (α*, lo, hi) with the effective bounds it was found for.
+    fn terms_and_alpha_min(
+        &mut self,
+        ego: &Agent,
+        dir: &Vec2,
+        others: &[Agent],
+    ) -> (f64, f64, f64) {
         self.compute_terms(ego, dir, others);
         let (lo, hi) = self.effective_bounds(ego.vel.dot(dir));
-        qp::alpha_min(&self.terms, lo, hi)
+        (qp::alpha_min(&self.terms, lo, hi), lo, hi)
     }
 
     /// Filters ū (1-D, u_e = a·t_e).
     pub fn filter(&mut self, inp: &FilterInput<'_>) -> FilterStep {
-        let alpha_min = self.alpha_min_at(inp.ego, &inp.dir, inp.others);
+        let (alpha_min, lo, hi) = self.terms_and_alpha_min(inp.ego, &inp.dir, inp.others);
         let alpha_nom = inp.alpha_nominal.unwrap_or(self.cfg.alpha);
-        let (lo, hi) = self.effective_bounds(inp.ego.vel.dot(&inp.dir));
         let clipped = inp.u_nominal.clamp(lo, hi);
         let alpha = match self.cfg.mode {
             FilterMode::None | FilterMode::Fixed => alpha_nom,
