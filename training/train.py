@@ -14,6 +14,7 @@ import argparse
 import importlib.metadata
 import importlib.util
 import json
+import sys
 import time
 from pathlib import Path
 from typing import Optional
@@ -23,6 +24,7 @@ import gymnasium as gym
 import torch
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import HumanOutputFormat, Logger
 from stable_baselines3.common.vec_env import VecEnvWrapper, VecMonitor
 
 import safemerge as sm
@@ -127,6 +129,9 @@ def train(
         print("TensorBoard logging disabled: pip install tensorboard")
     hyper = HYPERPARAMS[algo]
     model = ALGOS[algo]("MlpPolicy", venv, seed=seed, device="cpu", tensorboard_log=tb, verbose=verbose, **hyper)
+    if tb is None:
+        # Without TensorBoard, SB3 would create an empty log folder in the system temp dir per run.
+        model.set_logger(Logger(folder=None, output_formats=[HumanOutputFormat(sys.stdout)] if verbose else []))
     t0 = time.perf_counter()
     model.learn(total_timesteps=timesteps, callback=SafetyLogger(), progress_bar=progress_bar, tb_log_name=algo)
     wall = time.perf_counter() - t0
