@@ -202,6 +202,8 @@ def test_step_before_reset_raises_gymnasium_error():
         ({"scenario": "nowhere"}, "scenario"),
     ],
 )
+# gymnasium.make itself warns about an unknown render_mode before the env raises.
+@pytest.mark.filterwarnings("ignore:.*render_mode.*:UserWarning")
 def test_bad_make_kwargs(kwargs, field):
     with pytest.raises(ValueError, match=field):
         gym.make("SafeMerge-v0", **kwargs)
