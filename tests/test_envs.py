@@ -225,3 +225,36 @@ def test_human_render_mode_opens_and_closes_a_window():
     for _ in range(3):
         assert env.step(env.action_space.sample())[0] in env.observation_space
     env.close()
+
+
+def test_vector_reset_with_seed_list_and_mask():
+    venv = gym.make_vec("SafeMerge-v0", num_envs=3, vectorization_mode="vector_entry_point")
+    single = gym.make("SafeMerge-v0")
+    obs, _ = venv.reset(seed=[5, None, 7])
+    np.testing.assert_array_equal(obs[0], single.reset(seed=5)[0])
+    np.testing.assert_array_equal(obs[2], single.reset(seed=7)[0])
+    stepped, *_ = venv.step(np.zeros((3, 1), np.float32))
+    # reset_mask: only env 1 restarts (with its own seed from the list); the others keep their state.
+    obs, _ = venv.reset(seed=[None, 11, None], options={"reset_mask": np.array([False, True, False])})
+    np.testing.assert_array_equal(obs[[0, 2]], stepped[[0, 2]])
+    np.testing.assert_array_equal(obs[1], single.reset(seed=11)[0])
+    # An int seed with a mask seeds env i with seed + i, as Gymnasium's SyncVectorEnv does.
+    obs, _ = venv.reset(seed=20, options={"reset_mask": np.array([False, False, True])})
+    np.testing.assert_array_equal(obs[2], single.reset(seed=22)[0])
+    np.testing.assert_array_equal(obs[0], stepped[0])
+
+
+@pytest.mark.parametrize(
+    "seed, field",
+    [([1, -2, 3], r"seed\[1\]"), ([1, 2], "seed"), ([1, 2.5, 3], r"seed\[1\]")],
+)
+def test_vector_reset_bad_seed_list_names_the_entry_and_changes_nothing(seed, field):
+    venv = gym.make_vec("SafeMerge-v0", num_envs=3, vectorization_mode="vector_entry_point")
+    before, _ = venv.reset(seed=0)
+    with pytest.raises(ValueError, match=field):
+        venv.reset(seed=seed)
+    after, *_ = venv.step(np.zeros((3, 1), np.float32))
+    ref = gym.make_vec("SafeMerge-v0", num_envs=3, vectorization_mode="vector_entry_point")
+    ref.reset(seed=0)
+    expected, *_ = ref.step(np.zeros((3, 1), np.float32))
+    np.testing.assert_array_equal(after, expected)

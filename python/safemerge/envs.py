@@ -246,11 +246,11 @@ class SafeMergeVectorEnv(VectorEnv):
         if isinstance(seed, (list, tuple, np.ndarray)):
             if len(seed) != self.num_envs:
                 raise ValueError(f"invalid value for `seed`: {len(seed)} seeds for {self.num_envs} envs")
-            obs = None
-            for i, s in enumerate(seed):
-                if mask is None or mask[i]:
-                    obs = self._core.reset_env(i, None if s is None else int(s))
-            obs = obs if obs is not None else self._core.reset(None, [False] * self.num_envs)
+            seeds = list(seed)
+            if not self._core_seeded:
+                # Unseeded entries of the very first reset still get fresh entropy.
+                seeds = [_seed_from(self.np_random) if s is None else s for s in seeds]
+            obs = self._core.reset_seeds(seeds, None if mask is None else [bool(m) for m in mask])
         else:
             if seed is None and not self._core_seeded:
                 seed = _seed_from(self.np_random)

@@ -178,21 +178,27 @@ impl BatchEnv {
         Ok(())
     }
 
-    /// Resets env i alone with its own seed (Gymnasium's per-env seed lists), into its obs row.
-    pub fn reset_env(&mut self, i: usize, seed: Option<u64>, obs: &mut [f32]) -> Result<()> {
+    /// Resets env i with its own `seeds[i]` (None: its stream continues), only where `mask` is
+    /// true when given (Gymnasium's per-env seed lists). Every length is checked first: on an
+    /// error no env is reset.
+    pub fn reset_seeds(
+        &mut self,
+        seeds: &[Option<u64>],
+        mask: Option<&[bool]>,
+        obs: &mut [f32],
+    ) -> Result<()> {
+        self.check_len("seed", seeds.len(), 1)?;
+        if let Some(m) = mask {
+            self.check_len("reset_mask", m.len(), 1)?;
+        }
         self.check_len("obs", obs.len(), self.obs_dim)?;
         let d = self.obs_dim;
-        match self.envs.get_mut(i) {
-            Some(e) => {
-                e.reset(seed, &mut obs[i * d..(i + 1) * d]);
-                Ok(())
+        for (i, (e, o)) in self.envs.iter_mut().zip(obs.chunks_mut(d)).enumerate() {
+            if mask.is_none_or(|m| m[i]) {
+                e.reset(seeds[i], o);
             }
-            None => Err(Error::param(
-                "index",
-                i,
-                format!("index < {}", self.envs.len()),
-            )),
         }
+        Ok(())
     }
 
     /// Steps every env with its row of `actions` (N × action_dim, each in [-1, 1], clipped).

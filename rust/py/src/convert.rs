@@ -48,6 +48,16 @@ pub fn vec2(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<Vec2> {
     Ok(Vec2::new(v[0], v[1]))
 }
 
+/// A seed: an int in [0, 2⁶⁴).
+pub fn seed_value(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<u64> {
+    obj.extract::<u64>().map_err(|_| {
+        PyValueError::new_err(format!(
+            "invalid value for `{name}`: {} (expected an int in [0, 2**64))",
+            repr(obj)
+        ))
+    })
+}
+
 /// A flat vector of any length (actions).
 pub fn flat(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
     let a: PyArrayLikeDyn<'_, f64, AllowTypeChange> = obj.extract().map_err(|_| {

@@ -775,16 +775,25 @@ impl PyBatchEnv {
         render_array(py, env.sim())
     }
 
-    /// Resets env `index` alone with its own seed.
-    #[pyo3(signature = (index, seed=None))]
-    fn reset_env<'py>(
+    /// Resets env i with `seeds[i]` (None: its stream continues), only where `mask` is true.
+    #[pyo3(signature = (seeds, mask=None))]
+    fn reset_seeds<'py>(
         &mut self,
         py: Python<'py>,
-        index: usize,
-        seed: Option<u64>,
+        seeds: Vec<Option<Bound<'py, PyAny>>>,
+        mask: Option<Vec<bool>>,
     ) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let seeds = seeds
+            .iter()
+            .enumerate()
+            .map(|(i, s)| {
+                s.as_ref()
+                    .map(|s| seed_value(&format!("seed[{i}]"), s))
+                    .transpose()
+            })
+            .collect::<PyResult<Vec<_>>>()?;
         self.inner
-            .reset_env(index, seed, &mut self.buf.obs)
+            .reset_seeds(&seeds, mask.as_deref(), &mut self.buf.obs)
             .map_err(py_err)?;
         self.obs_array(py)
     }
