@@ -1,4 +1,4 @@
-"""The `safemerge` command: demo and render."""
+"""The `safemerge` command: demo, render and bench."""
 
 import numpy as np
 import pytest
@@ -23,3 +23,13 @@ def test_render_writes_an_animated_gif(tmp_path):
         im.seek(1)
         frame = np.asarray(im.convert("RGB"))
         assert frame.ndim == 3 and frame.shape[2] == 3
+
+
+def test_bench_runs_every_measurement(capsys):
+    # A smoke run of the command: every row printed with a positive rate (speed is never asserted).
+    assert main(["bench", "--seconds", "0.01", "--repeats", "1"]) == 0
+    rows = [line for line in capsys.readouterr().out.splitlines() if "steps/s" in line or "calls/s" in line]
+    assert sum("vector env steps/s" in line for line in rows) == 8
+    assert any(line.startswith("core BatchEnv") for line in rows)
+    for line in rows:
+        assert float(line.split()[-1].replace(",", "")) > 0, line

@@ -258,3 +258,104 @@ def test_vector_reset_bad_seed_list_names_the_entry_and_changes_nothing(seed, fi
     ref.reset(seed=0)
     expected, *_ = ref.step(np.zeros((3, 1), np.float32))
     np.testing.assert_array_equal(after, expected)
+
+
+def test_sb3_sub_env_attributes_and_methods():
+    from gymnasium.error import ResetNeeded
+    from safemerge.sb3 import SafeMergeVecEnv, make_vec_env
+
+    with pytest.raises(ValueError, match="render_mode"):
+        SafeMergeVecEnv(2, render_mode="human")  # SB3 would recurse through env_method("render")
+    venv = make_vec_env(3, seed=1, render_mode="rgb_array")
+    with pytest.raises(ResetNeeded):
+        venv.step(np.zeros((3, 1)))
+    venv.reset()
+    with pytest.raises(RuntimeError, match="step_async"):
+        venv.step_wait()
+    assert venv.get_attr("metadata")[0]["render_fps"] == 10
+    assert venv.get_attr("filter_config", indices=[2])[0]["mode"] == "adaptive"
+    venv.set_attr("level", 7, indices=[1])
+    assert venv.get_attr("level", indices=1) == [7]
+    with pytest.raises(AttributeError, match="level"):
+        venv.get_attr("level")  # env 0 never had it set
+    with pytest.raises(AttributeError, match="render_mode"):
+        venv.set_attr("render_mode", None)
+    frames = venv.env_method("render", indices=[1])
+    assert len(frames) == 1
+    np.testing.assert_array_equal(frames[0], venv.get_images()[1])
+    states = venv.env_method("state", indices=[0, 2])
+    single = gym.make("SafeMerge-v0").unwrapped
+    single.reset(seed=3)  # env 2 of a batch seeded 1
+    np.testing.assert_array_equal(states[1]["positions"], single.state()["positions"])
+    assert not np.array_equal(states[0]["positions"], states[1]["positions"])
+    assert venv.env_method("get_wrapper_attr", "render_mode") == ["rgb_array"] * 3
+    with pytest.raises(AttributeError, match="reset"):
+        venv.env_method("reset", indices=[0])
+
+
+@pytest.mark.parametrize("action", ["accel", "accel_alpha"])
+def test_batched_actions_must_have_the_batch_shape(action):
+    from safemerge.sb3 import make_vec_env
+
+    venv = gym.make_vec("SafeMerge-v0", num_envs=3, vectorization_mode="vector_entry_point", action=action)
+    venv.reset(seed=0)
+    d = venv.single_action_space.shape[0]
+    bad = [np.zeros((3 * d,)), np.zeros((1, 3 * d)), np.zeros((3, d, 1))] if d == 2 else [np.zeros((1, 3)), np.zeros((3, 2))]
+    if d == 2:
+        bad.append(np.zeros((d, 3)))  # transposed: would hand env i another env's components
+    for a in bad:
+        with pytest.raises(ValueError, match=r"actions.*\(3, "):
+            venv.step(a)
+    venv.step(np.zeros((3, d)))
+    if d == 1:
+        venv.step(np.zeros(3))  # (N,) is unambiguous when each action is a scalar
+    sb3 = make_vec_env(3, seed=0, action=action)
+    sb3.reset()
+    with pytest.raises(ValueError, match="actions"):
+        sb3.step(np.zeros((1, 3 * d)))
+
+
+def test_vector_info_masks_are_separate_arrays():
+    venv = gym.make_vec("SafeMerge-v0", num_envs=2, vectorization_mode="vector_entry_point")
+    venv.reset(seed=0)
+    *_, info = venv.step(np.zeros((2, 1)))
+    info["_alpha"][0] = False
+    assert info["_collision"][0]
+
+
+def test_vector_reset_mask_must_be_bools_of_the_batch_length():
+    venv = gym.make_vec("SafeMerge-v0", num_envs=3, vectorization_mode="vector_entry_point")
+    venv.reset(seed=0)
+    for mask in ([0, 2, 1], [True, False]):
+        with pytest.raises(ValueError, match="reset_mask"):
+            venv.reset(options={"reset_mask": np.array(mask)})
+    with pytest.raises(ValueError, match=r"seed\[0\]"):
+        venv.reset(seed=[True, 2, 3])
+
+
+def test_time_limit_is_gymnasiums_alone_for_the_single_env():
+    # Longer than the scenario's own 300 steps: the TimeLimit wrapper decides, in single and vector.
+    single = gym.make("SafeMerge-v0", max_episode_steps=320, filter="none")
+    vector = gym.make_vec("SafeMerge-v0", num_envs=1, vectorization_mode="vector_entry_point",
+                          max_episode_steps=320, filter="none")
+    brake = np.array([-1.0], np.float32)
+    for env_steps in (_steps_to_truncation_single(single, brake), _steps_to_truncation_vector(vector, brake)):
+        assert env_steps == 320
+
+
+def _steps_to_truncation_single(env, action):
+    env.reset(seed=0)
+    for k in range(1, 1000):
+        _, _, terminated, truncated, _ = env.step(action)
+        assert not terminated
+        if truncated:
+            return k
+
+
+def _steps_to_truncation_vector(env, action):
+    env.reset(seed=0)
+    for k in range(1, 1000):
+        _, _, terminated, truncated, _ = env.step(action[None, :])
+        assert not terminated[0]
+        if truncated[0]:
+            return k

@@ -27,12 +27,14 @@ def env_config(
     alpha_range: tuple[float, float] = (0.0, 1.0),
     k_nearest: int = 4,
     reward: Optional[Mapping[str, float]] = None,
+    time_limit: bool = True,
 ) -> dict:
     return {
         "action": action,
         "alpha_range": [float(alpha_range[0]), float(alpha_range[1])],
         "k_nearest": int(k_nearest),
         "reward": dict(reward or {}),
+        "time_limit": bool(time_limit),
     }
 
 

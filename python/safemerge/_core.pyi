@@ -139,7 +139,7 @@ def validity_study(
     scenario: Scenario,
     trials: int,
     seed: int = 0,
-    alpha_range: tuple[float, float] = (0.1, 15.0),
+    alpha_range: tuple[float, float] = (0.1, 1.0),
     u_nominal_range: Optional[tuple[float, float]] = None,
     fallback: str = "least_violation",
     chunk: int = 500,
@@ -149,7 +149,7 @@ def validity_trial_trace(
     scenario: Scenario,
     index: int,
     seed: int = 0,
-    alpha_range: tuple[float, float] = (0.1, 15.0),
+    alpha_range: tuple[float, float] = (0.1, 1.0),
     u_nominal_range: Optional[tuple[float, float]] = None,
     fallback: str = "least_violation",
 ) -> dict[str, Any]: ...

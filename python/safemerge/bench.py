@@ -55,9 +55,20 @@ def bench_env(seconds: float, repeats: int, env_id: str = "SafeMerge-v0", **kwar
 
 
 def bench_vector(n: int, filter: str, seconds: float, repeats: int) -> float:
+    """The vector env users get: `gymnasium.make_vec` (the peer CartPoleVectorEnv is made the same way)."""
+    import gymnasium as gym
+
+    env = gym.make_vec("SafeMerge-v0", num_envs=n, vectorization_mode="vector_entry_point", filter=filter)
+    env.reset(seed=0)
+    actions = np.zeros((n, 1), dtype=np.float32)
+    return _rate(lambda: env.step(actions), n, seconds, repeats)
+
+
+def bench_core_batch(n: int, seconds: float, repeats: int) -> float:
+    """The Rust batch through the bindings alone, without the Gymnasium layer (info masks)."""
     import safemerge as sm
 
-    env = sm.BatchEnv(n, "random", {"mode": filter}, None, 0, "next_step")
+    env = sm.BatchEnv(n, "random", {"mode": "adaptive"}, None, 0, "next_step")
     env.reset(0)
     actions = np.zeros((n, 1))
     return _rate(lambda: env.step(actions), n, seconds, repeats)
@@ -89,7 +100,12 @@ def bench_highway(seconds: float, repeats: int) -> float | None:
         import highway_env  # noqa: F401
     except ImportError:
         return None
-    env = gym.make("merge-v0", config={"action": {"type": "ContinuousAction", "longitudinal": True, "lateral": False}})
+    import warnings
+
+    with warnings.catch_warnings():
+        # The issue names merge-v0; highway-env flags v0 as out of date.
+        warnings.simplefilter("ignore", DeprecationWarning)
+        env = gym.make("merge-v0", config={"action": {"type": "ContinuousAction", "longitudinal": True, "lateral": False}})
     env.reset(seed=0)
 
     def run():
@@ -130,6 +146,7 @@ def main(args) -> int:
     for filt in ("adaptive", "none"):
         for n in (1, 64, 1024, 4096):
             row(f"vector env steps/s, N={n}, filter={filt}", bench_vector(n, filt, s, r))
+    row("core BatchEnv steps/s, N=4096 (no Gymnasium layer)", bench_core_batch(4096, s, r))
     cp_single, cp_vec = bench_cartpole(s, r)
     row("CartPole-v1 single env steps/s (peer)", cp_single)
     row("CartPoleVectorEnv N=4096 steps/s (peer)", cp_vec)

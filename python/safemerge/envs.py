@@ -56,11 +56,11 @@ _DOC = """
     ## Rewards
 
     Per step, with U = max(|U_min|, U_max) and the applied u:
-    `w_speed*(1 - |v - v_target|/v_target) - w_accel*(u/U)^2 - w_jerk*((u - u_prev)/U)^2
+    `w_speed*(1 - |v - target_speed|/target_speed) - w_accel*(u/U)^2 - w_jerk*((u - u_prev)/U)^2
     - w_intervention*|u - u_bar|/U`, minus `collision_penalty` on collision, plus
-    `success_bonus` on success. Defaults: v_target = 25 m/s, w_speed = 0.1, w_accel = 0.02,
+    `success_bonus` on success. Defaults: target_speed = 25 m/s, w_speed = 0.1, w_accel = 0.02,
     w_jerk = 0.02, w_intervention = 0.05, collision_penalty = 10, success_bonus = 5; override any of
-    them with `reward={...}`.
+    them by these names with `reward={...}` (an unknown name raises `ValueError`).
 
     ## Starting State
 
@@ -70,14 +70,17 @@ _DOC = """
     a main-road lead vehicle 30 to 60 m ahead at 18 to 25 m/s (see `envs/random.toml`). Starts are
     resampled until recoverable: every distance above r_safe + one vehicle length, a finite
     smallest feasible alpha, and along the path every vehicle escapable at U_max (if behind) or
-    yieldable at U_min (if ahead) with r_safe to spare. The nominal alpha_bar is 0.5. The
+    yieldable at U_min (if ahead) with r_safe to spare; after `max_tries` draws (100) without one,
+    the last draw is used. The nominal alpha_bar is 0.5. The
     paper-scenario ids start from their scenario file in `envs/paper/`.
 
     ## Episode End
 
     Terminated on a collision (centre distance below the vehicle length, 5 m) or on success (the ego
-    passes the end of the merge zone, s = 120 m). Truncated at the time limit (`max_episode_steps`,
-    the scenario's `steps`, 300 steps of 0.1 s for `SafeMerge-v0`).
+    passes the end of the merge zone, s = 120 m). Truncated by Gymnasium's `TimeLimit` after
+    `max_episode_steps`: each id registers its scenario's `steps` (300 steps of 0.1 s for
+    `SafeMerge-v0`); `gymnasium.make(..., max_episode_steps=K)` changes it, and `scenario=` does
+    not (the id's value stays). The vector env truncates itself at the same count.
 
     ## Arguments
 
@@ -90,9 +93,14 @@ _DOC = """
     * `filter`: "adaptive" (default), "paper" (Algorithm 1 as printed), "fixed" (alpha = alpha_bar),
       "none" (u_bar clipped to the bounds, no safety).
     * `alpha`, `eta`, `r_safe`, `chance` ("exact" or "paper"): override the scenario's filter settings.
-    * `scenario`: an embedded name, a path to a TOML file, or a dict.
+    * `scenario`: an embedded name, a path to a TOML file, or a dict. A dict is a whole scenario
+      (the schema in the README): the fields it leaves out take the built-in defaults, not those
+      of the id's scenario.
     * `action`: "accel" or "accel_alpha".
-    * `render_mode`: "rgb_array" or "human".
+    * `render_mode`: "rgb_array" or "human" (the vector env: "rgb_array").
+    * `reward`: a dict of reward weights by the names under Rewards.
+    * `k_nearest`: how many nearest other vehicles the observation holds (1 to 16).
+    * `alpha_range`: the range of alpha_bar that `action="accel_alpha"` maps onto (0 <= lo < hi).
 
     `info` at every step: `u_nominal`, `u_safe`, `alpha`, `alpha_min`, `filter_active`, `feasible`,
     `alpha_dt_exceeds`, `min_distance`, `cost` (1.0 when a distance is below r_safe), `collision`,
@@ -139,7 +147,8 @@ class SafeMergeEnv(gym.Env):
         self._core = _core.MergeEnv(
             scenario,
             filter_overrides(filter, alpha, eta, r_safe, chance),
-            env_config(action, alpha_range, k_nearest, reward),
+            # Truncation is Gymnasium's TimeLimit wrapper alone, as for CartPole.
+            env_config(action, alpha_range, k_nearest, reward, time_limit=False),
             0,
         )
         self.render_mode = render_mode
@@ -241,20 +250,29 @@ class SafeMergeVectorEnv(VectorEnv):
         self._core_seeded = False
 
     def reset(self, *, seed: Optional[Union[int, Sequence[Optional[int]]]] = None, options: Optional[dict] = None):
-        super().reset(seed=seed if isinstance(seed, (int, np.integer)) or seed is None else None)
         mask = None if options is None else options.get("reset_mask")
-        if isinstance(seed, (list, tuple, np.ndarray)):
-            if len(seed) != self.num_envs:
-                raise ValueError(f"invalid value for `seed`: {len(seed)} seeds for {self.num_envs} envs")
+        if mask is not None:
+            mask = np.asarray(mask)
+            if mask.dtype != np.bool_ or mask.shape != (self.num_envs,):
+                raise ValueError(
+                    f"invalid value for `reset_mask`: dtype {mask.dtype}, shape {mask.shape} "
+                    f"(expected a bool array of shape ({self.num_envs},))"
+                )
+            mask = mask.tolist()
+        seed_list = isinstance(seed, (list, tuple, np.ndarray))
+        if seed_list and len(seed) != self.num_envs:
+            raise ValueError(f"invalid value for `seed`: {len(seed)} seeds for {self.num_envs} envs")
+        super().reset(seed=None if seed_list else seed)
+        if seed_list:
             seeds = list(seed)
             if not self._core_seeded:
                 # Unseeded entries of the very first reset still get fresh entropy.
                 seeds = [_seed_from(self.np_random) if s is None else s for s in seeds]
-            obs = self._core.reset_seeds(seeds, None if mask is None else [bool(m) for m in mask])
+            obs = self._core.reset_seeds(seeds, mask)
         else:
             if seed is None and not self._core_seeded:
                 seed = _seed_from(self.np_random)
-            obs = self._core.reset(seed, None if mask is None else [bool(m) for m in mask])
+            obs = self._core.reset(seed, mask)
         self._core_seeded = True
         self._needs_reset = False
         return obs, {}
@@ -267,7 +285,8 @@ class SafeMergeVectorEnv(VectorEnv):
         # Envs that were autoreset at this step carry no step information.
         valid = ~was_reset
         for key in list(info):
-            info["_" + key] = valid
+            # One array per key: Gymnasium's vector wrappers update masks in place.
+            info["_" + key] = valid.copy()
         return obs, reward, terminated, truncated, info
 
     def render(self):

@@ -6,6 +6,7 @@ from typing import Any, Iterable, Optional, Sequence
 
 import numpy as np
 from gymnasium import spaces
+from gymnasium.error import ResetNeeded
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
 from . import _core
@@ -15,21 +16,39 @@ from ._config import core_configs
 class SafeMergeVecEnv(VecEnv):
     """`n_envs` SafeMerge envs stepped in one call into Rust. Keyword arguments are those of
     `gymnasium.make("SafeMerge-v0", ...)`. Infos carry `terminal_observation` and
-    `TimeLimit.truncated` on the step an episode ends, as SB3 expects."""
+    `TimeLimit.truncated` on the step an episode ends, as SB3 expects.
+
+    The sub-envs live in Rust, not as Python objects: `get_attr` reads the attributes they share
+    (`metadata`, `render_mode`, the spaces, `filter_config`, `env_kwargs`) or one set earlier with
+    `set_attr` on that env; `env_method` runs `render`, `state` or `get_wrapper_attr` on each env
+    in `indices`. Anything else raises `AttributeError`."""
+
+    _SHARED = ("metadata", "render_mode", "observation_space", "action_space", "filter_config", "env_kwargs")
+    # What each sub-env would report as its own `metadata` (VecVideoRecorder reads render_fps here).
+    _SUB_METADATA = {"render_modes": ["rgb_array"], "render_fps": 10}
 
     def __init__(self, n_envs: int, scenario: Any = "random", render_mode: Optional[str] = None, **kwargs: Any):
         if not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
             raise ValueError(f"invalid value for `n_envs`: {n_envs!r} (expected an int >= 1)")
+        if render_mode not in (None, "rgb_array"):
+            # SB3 shows "human" itself from rgb_array frames: venv.render("human").
+            raise ValueError(f"invalid value for `render_mode`: {render_mode!r} (expected 'rgb_array' or None)")
         f, e = core_configs(**kwargs)
         self._core = _core.BatchEnv(int(n_envs), scenario, f, e, 0, "same_step")
         self.env_kwargs = {"scenario": scenario, **kwargs}
         self.render_mode = render_mode
         obs_space = spaces.Box(-1.0, 1.0, (self._core.obs_dim,), np.float32)
         act_space = spaces.Box(-1.0, 1.0, (self._core.action_dim,), np.float32)
-        super().__init__(int(n_envs), obs_space, act_space)
+        self._set_attrs: list[dict[str, Any]] = [{} for _ in range(int(n_envs))]
+        super().__init__(int(n_envs), obs_space, act_space)  # reads get_attr("render_mode")
         self._actions: Optional[np.ndarray] = None
         self._rng = np.random.default_rng()
         self._core_seeded = False
+        self._needs_reset = True
+
+    @property
+    def filter_config(self) -> dict:
+        return self._core.filter_config()
 
     def reset(self):
         seed = self._seeds[0] if self._seeds and self._seeds[0] is not None else None
@@ -37,15 +56,21 @@ class SafeMergeVecEnv(VecEnv):
             seed = int(self._rng.integers(0, 2**63 - 1))
         obs = self._core.reset(seed)
         self._core_seeded = True
+        self._needs_reset = False
         self._reset_seeds()
         self._reset_options()
         return obs
 
     def step_async(self, actions: np.ndarray) -> None:
-        self._actions = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, -1)
+        if self._needs_reset:
+            raise ResetNeeded("Cannot call step() before calling reset()")
+        self._actions = np.asarray(actions, dtype=np.float64)
 
     def step_wait(self):
-        obs, reward, terminated, truncated, final_obs, ended, info = self._core.step(self._actions)
+        if self._actions is None:
+            raise RuntimeError("step_wait() called without a step_async() before it")
+        actions, self._actions = self._actions, None
+        obs, reward, terminated, truncated, final_obs, ended, info = self._core.step(actions)
         dones = terminated | truncated
         columns = {k: v.tolist() for k, v in info.items()}
         infos = [{k: columns[k][i] for k in columns} for i in range(self.num_envs)]
@@ -57,14 +82,35 @@ class SafeMergeVecEnv(VecEnv):
     def close(self) -> None:
         pass
 
+    def _sub_attr(self, i: int, name: str) -> Any:
+        if name in self._set_attrs[i]:
+            return self._set_attrs[i][name]
+        if name == "metadata":
+            return dict(self._SUB_METADATA)
+        if name in self._SHARED:
+            return getattr(self, name)
+        raise AttributeError(f"SafeMerge sub-envs have no attribute {name!r} (they share {self._SHARED})")
+
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list:
-        return [getattr(self, attr_name) for _ in self._get_indices(indices)]
+        return [self._sub_attr(i, attr_name) for i in self._get_indices(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        setattr(self, attr_name, value)
+        if attr_name in self._SHARED:
+            raise AttributeError(f"{attr_name!r} is fixed when the VecEnv is made; make a new one to change it")
+        for i in self._get_indices(indices):
+            self._set_attrs[i][attr_name] = value
 
     def env_method(self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs) -> list:
-        return [getattr(self, method_name)(*method_args, **method_kwargs) for _ in self._get_indices(indices)]
+        methods = {
+            "render": lambda i: self._core.render_env(i),
+            "state": lambda i: self._core.state_env(i),
+            "get_wrapper_attr": lambda i: self._sub_attr(i, *method_args, **method_kwargs),
+        }
+        if method_name not in methods:
+            raise AttributeError(f"SafeMerge sub-envs have no method {method_name!r} (expected one of {sorted(methods)})")
+        if method_name != "get_wrapper_attr" and (method_args or method_kwargs):
+            raise TypeError(f"{method_name}() of a SafeMerge sub-env takes no arguments")
+        return [methods[method_name](i) for i in self._get_indices(indices)]
 
     def env_is_wrapped(self, wrapper_class, indices: VecEnvIndices = None) -> list:
         return [False for _ in self._get_indices(indices)]
@@ -75,9 +121,9 @@ class SafeMergeVecEnv(VecEnv):
     def _get_indices(self, indices: VecEnvIndices) -> Iterable[int]:
         if indices is None:
             return range(self.num_envs)
-        if isinstance(indices, int):
-            return [indices]
-        return indices
+        if isinstance(indices, (int, np.integer)):
+            return [int(indices)]
+        return [int(i) for i in indices]
 
 
 def make_vec_env(n_envs: int, seed: Optional[int] = None, **env_kwargs: Any) -> SafeMergeVecEnv:

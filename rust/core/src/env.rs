@@ -84,6 +84,9 @@ pub struct EnvConfig {
     /// Number of nearest other vehicles in the observation.
     pub k_nearest: usize,
     pub reward: RewardConfig,
+    /// Truncate at the scenario's `steps`. Off for the single Gymnasium env, whose time limit is
+    /// Gymnasium's `TimeLimit` wrapper alone (so `gym.make(..., max_episode_steps=K)` holds).
+    pub time_limit: bool,
 }
 
 impl Default for EnvConfig {
@@ -93,6 +96,7 @@ impl Default for EnvConfig {
             alpha_range: [0.0, 1.0],
             k_nearest: 4,
             reward: RewardConfig::default(),
+            time_limit: true,
         }
     }
 }
@@ -277,7 +281,9 @@ impl MergeEnv {
         let rec = self.sim.step_unchecked(u_nom, alpha_nom);
         let success = !rec.collision && rec.ego_s >= self.sim.scenario().road.merge_end;
         let terminated = rec.collision || success;
-        let truncated = !terminated && self.sim.steps_done() >= self.sim.scenario().steps;
+        let truncated = !terminated
+            && self.cfg.time_limit
+            && self.sim.steps_done() >= self.sim.scenario().steps;
         let reward = self.reward(&rec, success);
         self.prev_u = rec.filter.u;
         self.done = terminated || truncated;

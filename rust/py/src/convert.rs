@@ -3,7 +3,7 @@
 use numpy::{AllowTypeChange, PyArrayLikeDyn, PyUntypedArrayMethods};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyString};
+use pyo3::types::{PyBool, PyDict, PyString};
 use serde::de::DeserializeOwned;
 
 use core::{Mat2, Vec2};
@@ -48,14 +48,42 @@ pub fn vec2(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<Vec2> {
     Ok(Vec2::new(v[0], v[1]))
 }
 
-/// A seed: an int in [0, 2⁶⁴).
+/// A seed: an int in [0, 2⁶⁴) (a bool is not a seed).
 pub fn seed_value(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<u64> {
-    obj.extract::<u64>().map_err(|_| {
+    let not_bool = if obj.is_instance_of::<PyBool>() {
+        None
+    } else {
+        Some(obj)
+    };
+    not_bool
+        .and_then(|o| o.extract::<u64>().ok())
+        .ok_or_else(|| {
+            PyValueError::new_err(format!(
+                "invalid value for `{name}`: {} (expected an int in [0, 2**64))",
+                repr(obj)
+            ))
+        })
+}
+
+/// The actions of a batch of `n` envs, each of dimension `d`: shape (n, d), or (n,) when d = 1.
+/// Finiteness is the core's check (it names the env and the component).
+pub fn batch_actions(name: &str, obj: &Bound<'_, PyAny>, n: usize, d: usize) -> PyResult<Vec<f64>> {
+    let a: PyArrayLikeDyn<'_, f64, AllowTypeChange> = obj.extract().map_err(|_| {
         PyValueError::new_err(format!(
-            "invalid value for `{name}`: {} (expected an int in [0, 2**64))",
+            "invalid value for `{name}`: {} (expected an array of numbers)",
             repr(obj)
         ))
-    })
+    })?;
+    let shape = a.shape();
+    if shape != [n, d] && !(d == 1 && shape == [n]) {
+        let expected = if d == 1 {
+            format!("({n}, 1) or ({n},)")
+        } else {
+            format!("({n}, {d})")
+        };
+        return Err(shape_err(name, shape, &expected));
+    }
+    Ok(a.as_array().iter().copied().collect())
 }
 
 /// A flat vector of any length (actions).

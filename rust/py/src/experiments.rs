@@ -99,7 +99,7 @@ fn summary_dict<'py>(py: Python<'py>, s: &ex::ValiditySummary) -> PyResult<Bound
 /// since its last call, and Ctrl-C stops the study (KeyboardInterrupt).
 /// Returns {"summary": dict, "columns": dict of (trials,) arrays}.
 #[pyfunction]
-#[pyo3(signature = (scenario, trials, seed=0, alpha_range=(0.1, 15.0), u_nominal_range=None, fallback="least_violation", chunk=500, progress=None))]
+#[pyo3(signature = (scenario, trials, seed=0, alpha_range=(0.1, 1.0), u_nominal_range=None, fallback="least_violation", chunk=500, progress=None))]
 #[allow(clippy::too_many_arguments)]
 fn validity_study<'py>(
     py: Python<'py>,
@@ -216,7 +216,7 @@ fn stats_dict<'py>(py: Python<'py>, t: &TrialStats) -> PyResult<Bound<'py, PyDic
 
 /// Replays trial `index` of a validity study: {"stats": dict, "trace": dict of arrays}.
 #[pyfunction]
-#[pyo3(signature = (scenario, index, seed=0, alpha_range=(0.1, 15.0), u_nominal_range=None, fallback="least_violation"))]
+#[pyo3(signature = (scenario, index, seed=0, alpha_range=(0.1, 1.0), u_nominal_range=None, fallback="least_violation"))]
 fn validity_trial_trace<'py>(
     py: Python<'py>,
     scenario: &Bound<'py, PyAny>,

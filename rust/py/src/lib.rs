@@ -738,7 +738,8 @@ impl PyBatchEnv {
         Bound<'py, PyArray1<bool>>,
         Bound<'py, PyDict>,
     )> {
-        let a = flat("actions", actions)?;
+        let (n, d) = (self.inner.len(), self.inner.action_dim());
+        let a = batch_actions("actions", actions, n, d)?;
         let PyBatchEnv { inner, buf } = self;
         py.allow_threads(|| inner.step(&a, buf.out()))
             .map_err(py_err)?;
@@ -766,13 +767,19 @@ impl PyBatchEnv {
         py: Python<'py>,
         index: usize,
     ) -> PyResult<Bound<'py, numpy::PyArray3<u8>>> {
-        let env = self.inner.envs().get(index).ok_or_else(|| {
-            PyValueError::new_err(format!(
-                "invalid value for `index`: {index} (expected index < {})",
-                self.inner.len()
-            ))
-        })?;
-        render_array(py, env.sim())
+        render_array(py, self.env(index)?.sim())
+    }
+
+    /// Env `index`'s current state as a simulator record dict (as `MergeEnv.state`).
+    fn state_env<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyDict>> {
+        let sim = self.env(index)?.sim();
+        record_dict(py, sim, sim.last())
+    }
+
+    /// The filter settings in force (the same for every env), as a dict.
+    fn filter_config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        pythonize::pythonize(py, self.env(0)?.sim().filter().config())
+            .map_err(|e| PyValueError::new_err(e.to_string()))
     }
 
     /// Resets env i with `seeds[i]` (None: its stream continues), only where `mask` is true.
@@ -817,6 +824,15 @@ impl PyBatchEnv {
 }
 
 impl PyBatchEnv {
+    fn env(&self, index: usize) -> PyResult<&core::MergeEnv> {
+        self.inner.envs().get(index).ok_or_else(|| {
+            PyValueError::new_err(format!(
+                "invalid value for `index`: {index} (expected index < {})",
+                self.inner.len()
+            ))
+        })
+    }
+
     fn obs_array<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f32>>> {
         PyArray1::from_slice(py, &self.buf.obs).reshape([self.inner.len(), self.inner.obs_dim()])
     }
