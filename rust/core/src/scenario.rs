@@ -202,7 +202,9 @@ pub struct Scenario {
     pub idm: IdmParams,
     pub ego: EgoConfig,
     pub vehicles: Vec<VehicleConfig>,
-    /// When present, every reset draws a new start from these ranges (`ego` and `vehicles` ignored).
+    /// When present, every reset draws a new start from these ranges: the ego's `s` and `v`
+    /// (its other fields, noise and lane included, come from `ego`) and every other vehicle
+    /// (`vehicles` is ignored).
     pub random: Option<RandomConfig>,
 }
 
@@ -355,14 +357,19 @@ impl RandomConfig {
         Ok(())
     }
 
-    /// Draws one start: returns the ego and writes the vehicles into `vehicles` (cleared first,
-    /// so callers can reuse one buffer).
-    pub fn sample_into<R: Rng>(&self, rng: &mut R, vehicles: &mut Vec<VehicleConfig>) -> EgoConfig {
+    /// Draws one start: returns the ego (`ego_template` with a drawn `s` and `v`) and writes the
+    /// vehicles into `vehicles` (cleared first, so callers can reuse one buffer).
+    pub fn sample_into<R: Rng>(
+        &self,
+        rng: &mut R,
+        ego_template: &EgoConfig,
+        vehicles: &mut Vec<VehicleConfig>,
+    ) -> EgoConfig {
         let mut u = |[a, b]: [f64; 2]| if a < b { rng.random_range(a..b) } else { a };
         let ego = EgoConfig {
             s: u(self.ego_s),
             v: u(self.ego_v),
-            ..EgoConfig::default()
+            ..*ego_template
         };
         let n = rng.random_range(self.n_merging[0]..=self.n_merging[1]);
         let mut u = |[a, b]: [f64; 2]| if a < b { rng.random_range(a..b) } else { a };

@@ -128,7 +128,7 @@ impl Simulator {
         let mut configs = std::mem::take(&mut self.sampled);
         if let Some(rc) = self.scenario.random {
             for _ in 0..rc.max_tries {
-                let ego = rc.sample_into(&mut self.rng, &mut configs);
+                let ego = rc.sample_into(&mut self.rng, &self.scenario.ego, &mut configs);
                 self.place(Vehicle::ego(&ego), &configs);
                 if self.recoverable() {
                     break;
