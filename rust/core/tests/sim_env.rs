@@ -117,3 +117,21 @@ fn adaptive_filter_keeps_the_default_scenario_safe_where_none_collides() {
     assert!(run(FilterMode::Adaptive) > 5.0);
     assert!(run(FilterMode::None) < 5.0);
 }
+
+#[test]
+fn randomized_starts_draw_s_and_v_and_keep_the_rest_of_the_ego() {
+    let mut scn = Scenario::named("random").unwrap();
+    scn.ego.noise.cov = [[0.5, 0.1], [0.1, 0.3]];
+    scn.ego.d = 0.25;
+    let (lo, hi) = (scn.random.unwrap().ego_s, scn.random.unwrap().ego_v);
+    let mut sim = Simulator::new(scn, None, 3).unwrap();
+    for seed in 0..20 {
+        sim.reset(Some(seed));
+        let ego = sim.ego();
+        assert_eq!(ego.noise_cov.m11, 0.5);
+        assert_eq!(ego.noise_cov.m12, 0.1);
+        assert_eq!(ego.noise_cov.m22, 0.3);
+        assert_eq!(ego.d, 0.25);
+        assert!((lo[0]..lo[1]).contains(&ego.s) && (hi[0]..hi[1]).contains(&ego.v));
+    }
+}
