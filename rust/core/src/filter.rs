@@ -185,8 +185,8 @@ pub struct SafetyFilter {
     cfg: FilterConfig,
     /// k·Φ⁻¹(η).
     kz: f64,
-    /// `paper` mode: the α chosen for the next step by Algorithm 1.
-    paper_next_alpha: Option<f64>,
+    /// `paper` mode: the largest α_feasible that Algorithm 1 predicted for this step (−∞: none).
+    paper_next_fea: f64,
     terms: Vec<PairTerm>,
 }
 
@@ -197,7 +197,7 @@ impl SafetyFilter {
         Ok(SafetyFilter {
             cfg,
             kz: cfg.chance.factor() * z,
-            paper_next_alpha: None,
+            paper_next_fea: f64::NEG_INFINITY,
             terms: Vec::new(),
         })
     }
@@ -208,7 +208,7 @@ impl SafetyFilter {
 
     /// Forgets the state of `paper` mode.
     pub fn reset(&mut self) {
-        self.paper_next_alpha = None;
+        self.paper_next_fea = f64::NEG_INFINITY;
     }
 
     /// The per-vehicle terms of the last call, in the order of `others`.
@@ -221,8 +221,9 @@ impl SafetyFilter {
     /// brings it back fastest (never an empty interval).
     pub fn effective_bounds(&self, v: f64) -> (f64, f64) {
         let c = &self.cfg;
-        let lo = ((c.v_min - v) / c.dt).clamp(c.u_min, c.u_max);
-        let hi = ((c.v_max - v) / c.dt).clamp(c.u_min, c.u_max);
+        // max/min rather than clamp: a NaN speed (bad input to the core API) gives the box, not a panic.
+        let lo = ((c.v_min - v) / c.dt).max(c.u_min).min(c.u_max);
+        let hi = ((c.v_max - v) / c.dt).max(c.u_min).min(c.u_max);
         (lo, hi)
     }
 
@@ -257,7 +258,8 @@ impl SafetyFilter {
         let clipped = inp.u_nominal.clamp(lo, hi);
         let alpha = match self.cfg.mode {
             FilterMode::None | FilterMode::Fixed => alpha_nom,
-            FilterMode::Paper => self.paper_next_alpha.unwrap_or(alpha_nom),
+            // The prediction made at the previous step, against this step's ᾱ.
+            FilterMode::Paper => alpha_nom.max(self.paper_next_fea),
             FilterMode::Adaptive if alpha_min.is_finite() => alpha_nom.max(alpha_min),
             FilterMode::Adaptive => alpha_nom,
         };
@@ -274,7 +276,7 @@ impl SafetyFilter {
             qp::least_violation(&self.terms, alpha, self.cfg.dt, lo, hi, inp.u_nominal)
         };
         if self.cfg.mode == FilterMode::Paper {
-            self.paper_next_alpha = Some(self.paper_predict_alpha(inp, u, alpha_nom));
+            self.paper_next_fea = self.paper_predict_alpha(inp, u);
         }
         FilterStep {
             u,
@@ -289,21 +291,24 @@ impl SafetyFilter {
     }
 
     /// Algorithm 1, as printed: predict the next state by forward kinematics (the ego with the
-    /// applied u, the others at their current velocity), compute each vehicle's α_feasible with
-    /// the raw bounds U_min/U_max and return max(ᾱ, max_m α_feasible). Vehicles with predicted
-    /// h ≤ 0 have no boundary value and are skipped, as the paper does not treat them.
-    fn paper_predict_alpha(&self, inp: &FilterInput<'_>, u: f64, alpha_nom: f64) -> f64 {
+    /// applied u, the others with their known or predicted acceleration, zero by default; no
+    /// noise), compute each vehicle's α_feasible there with the effective bounds at the
+    /// predicted speed, and return max_m α_feasible (−∞ without one); the next step applies
+    /// max(ᾱ, that). Vehicles with predicted h ≤ 0 have no boundary value and are skipped, as the
+    /// paper does not treat them.
+    fn paper_predict_alpha(&self, inp: &FilterInput<'_>, u: f64) -> f64 {
         let dt = self.cfg.dt;
         let mut ego = *inp.ego;
         ego.vel += inp.dir * (u * dt);
         ego.pos += ego.vel * dt;
-        let mut next = alpha_nom;
+        let (lo, hi) = self.effective_bounds(ego.vel.dot(&inp.dir));
+        let mut next = f64::NEG_INFINITY;
         for m in inp.others {
             let mut mp = *m;
             mp.vel += m.acc * dt;
             mp.pos += mp.vel * dt;
             let term = pair_term(&ego, &inp.dir, &mp, dt, self.cfg.r_safe, self.kz);
-            let (fea, _) = term.boundary_alphas(self.cfg.u_min, self.cfg.u_max);
+            let (fea, _) = term.boundary_alphas(lo, hi);
             if fea.is_finite() {
                 next = next.max(fea);
             }
@@ -366,7 +371,9 @@ impl SafetyFilter {
         } else {
             alpha_nom
         };
-        let feasible = feasible_at(alpha);
+        // As in the 1-D filter: no α at all (some h ≤ 0) is infeasible in adaptive mode.
+        let no_alpha = mode == FilterMode::Adaptive && !alpha_min.is_finite();
+        let feasible = !no_alpha && feasible_at(alpha);
         let u = if mode == FilterMode::None {
             clipped
         } else {

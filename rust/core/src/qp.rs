@@ -100,9 +100,12 @@ pub fn alpha_min(terms: &[PairTerm], lo: f64, hi: f64) -> f64 {
 
 /// The deterministic least-violation action when no α makes the set non-empty:
 /// minimizes max_m (A_m·a − b_m)/w_m over [lo, hi], w_m = 2·Δt·‖Δx_m‖ (so each violation is an
-/// acceleration), then takes the minimizer closest to `u_nom`. Exact: the maximum of lines is
-/// convex and piecewise linear, so its minimum lies at an end of the interval or at a crossing of
-/// a rising and a falling line.
+/// acceleration), lexicographically: where the maximum is flat (a vehicle alongside, A_m = 0,
+/// whose violation no action changes, dominates), that vehicle is set aside and the others'
+/// largest violation is minimized over the tie set, and so on; the minimizer nearest `u_nom` of
+/// the last stage is taken. Exact: each stage minimizes a convex piecewise-linear maximum of
+/// lines, whose minimum lies at an end of the interval or at a crossing of a rising and a falling
+/// line; each stage but the last sets aside at least one constant line, so there are at most M + 1.
 pub fn least_violation(
     terms: &[PairTerm],
     alpha: f64,
@@ -111,57 +114,65 @@ pub fn least_violation(
     hi: f64,
     u_nom: f64,
 ) -> f64 {
-    if terms.is_empty() {
-        return u_nom.clamp(lo, hi);
-    }
     let line = |c: &PairTerm| {
         let w = (2.0 * dt * c.dist).max(f64::MIN_POSITIVE);
         (c.a / w, -c.b(alpha) / w) // g(a) = slope·a + offset
     };
-    let worst = |a: f64| {
-        terms
-            .iter()
-            .map(|c| {
-                let (s, o) = line(c);
-                s * a + o
-            })
-            .fold(f64::NEG_INFINITY, f64::max)
-    };
-    let mut best_v = worst(lo);
-    let mut consider = |a: f64| {
-        if a >= lo && a <= hi {
-            best_v = best_v.min(worst(a));
+    let (mut l, mut u) = (lo, hi);
+    // Vehicles set aside by an earlier stage (allocated only when a flat stage occurs).
+    let mut aside: Vec<bool> = Vec::new();
+    loop {
+        let lines = || {
+            terms
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| !aside.get(*i).copied().unwrap_or(false))
+                .map(|(_, c)| line(c))
+        };
+        if lines().next().is_none() {
+            return u_nom.clamp(l, u);
         }
-    };
-    consider(hi);
-    for ci in terms {
-        let (si, oi) = line(ci);
-        if si <= 0.0 {
-            continue;
-        }
-        for cj in terms {
-            let (sj, oj) = line(cj);
-            if sj < 0.0 {
-                consider((oj - oi) / (si - sj));
+        let worst = |a: f64| {
+            lines()
+                .map(|(s, o)| s * a + o)
+                .fold(f64::NEG_INFINITY, f64::max)
+        };
+        let mut best_v = worst(l).min(worst(u));
+        for (si, oi) in lines().filter(|&(s, _)| s > 0.0) {
+            for (sj, oj) in lines().filter(|&(s, _)| s < 0.0) {
+                let a = (oj - oi) / (si - sj);
+                if a >= l && a <= u {
+                    best_v = best_v.min(worst(a));
+                }
             }
         }
-    }
-    // Every point where the worst violation is within rounding of the minimum.
-    let tol = REL_TOL * (1.0 + best_v.abs());
-    let (mut l, mut u) = (lo, hi);
-    for c in terms {
-        let (s, o) = line(c);
-        let rhs = best_v + tol - o;
-        if s > 0.0 {
-            u = u.min(rhs / s);
-        } else if s < 0.0 {
-            l = l.max(rhs / s);
+        // Every point where the worst violation is within rounding of the minimum.
+        let tol = REL_TOL * (1.0 + best_v.abs());
+        let (mut tl, mut tu) = (l, u);
+        for (s, o) in lines() {
+            let rhs = best_v + tol - o;
+            if s > 0.0 {
+                tu = tu.min(rhs / s);
+            } else if s < 0.0 {
+                tl = tl.max(rhs / s);
+            }
         }
-    }
-    if l <= u {
-        u_nom.clamp(l, u)
-    } else {
-        0.5 * (l + u)
+        if tl > tu {
+            return 0.5 * (tl + tu);
+        }
+        // The lines at the minimum over the whole tie set (within rounding): flat there.
+        let on_top = |&(s, o): &(f64, f64)| {
+            let (a, b) = (s * tl + o, s * tu + o);
+            a.min(b) >= best_v - tol
+        };
+        if tu - tl <= tol || !lines().any(|ln| on_top(&ln)) {
+            return u_nom.clamp(tl, tu);
+        }
+        aside.resize(terms.len(), false);
+        for (i, c) in terms.iter().enumerate() {
+            aside[i] |= on_top(&line(c));
+        }
+        (l, u) = (tl, tu);
     }
 }
 

@@ -121,6 +121,45 @@ mod tests {
     use super::*;
 
     #[test]
+    fn one_step_of_the_dynamics_by_hand() {
+        use crate::road::{Lane, Road};
+        use crate::scenario::VehicleConfig;
+        use rand::SeedableRng;
+        // Zero covariance: ε is the mean (0.3, 0.2) exactly, whatever the stream draws.
+        let cfg = |lane| VehicleConfig {
+            lane,
+            s: -10.0,
+            v: 20.0,
+            d: 0.5,
+            noise: NoiseConfig {
+                mean: [0.3, 0.2],
+                cov: [[0.0, 0.0], [0.0, 0.0]],
+            },
+            ..VehicleConfig::default()
+        };
+        let road = Road::new(15.0);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let close = |got: f64, want: f64, what: &str| {
+            assert!((got - want).abs() < 1e-12, "{what}: got {got}, want {want}")
+        };
+        // Main road: t = (1, 0), n = (0, 1). v⁺ = 20 + 2·0.1 = 20.2; s⁺ = −10 + (20.2 + 0.3)·0.1;
+        // d⁺ = 0.5 + (0.2 − 0.5/1)·0.1.
+        let mut m = Vehicle::from_config(&cfg(Lane::Main));
+        m.advance(&road, 2.0, 0.1, 0.0, 40.0, 1.0, &mut rng);
+        close(m.v, 20.2, "main v");
+        close(m.s, -7.95, "main s");
+        close(m.d, 0.47, "main d");
+        // Ramp before the merge point: t = (cos 15°, sin 15°), n = (−sin 15°, cos 15°); the speed
+        // clamped at v_hi = 20.1.
+        let (c, sn) = (15f64.to_radians().cos(), 15f64.to_radians().sin());
+        let mut r = Vehicle::from_config(&cfg(Lane::Ramp));
+        r.advance(&road, 2.0, 0.1, 0.0, 20.1, 1.0, &mut rng);
+        close(r.v, 20.1, "ramp v (clamped)");
+        close(r.s, -10.0 + (20.1 + 0.3 * c + 0.2 * sn) * 0.1, "ramp s");
+        close(r.d, 0.5 + (-0.3 * sn + 0.2 * c - 0.5) * 0.1, "ramp d");
+    }
+
+    #[test]
     fn cholesky_reproduces_psd_matrices() {
         for m in [
             Mat2::new(4.0, 1.0, 1.0, 3.0),

@@ -794,13 +794,14 @@ fn least_violation_is_the_minimax_point() {
 }
 
 #[test]
-fn least_violation_with_a_flat_minimum_takes_the_point_nearest_u_nom() {
+fn least_violation_sets_a_flat_maximum_aside_and_minimizes_the_rest() {
     // An abreast vehicle adds a constant violation c that dominates the two sloped lines
-    // over a whole range: every point of that range is a minimizer, the one nearest ū wins.
+    // over the whole interval: no action changes it, so it is set aside and the minimax of the
+    // other two decides (lexicographic minimax), whatever ū is.
     // Abreast at (0, 10) closing laterally at 5 m/s: Δx = (0, −10), Δv = (0, 5) ⇒ A = 0,
     //   T = −2·(−10·5) = 100, h = 36, w = 2; at α = 1: b = −64, g₀ = 64/2 = 32 everywhere.
     // With the two vehicles above, max(g₁, g₂) ≤ 32 ⟺ 0.8a + 3.2 ≤ 32 and −a + 2 ≤ 32
-    //   ⟺ a ∈ [−30, 36]: all of [−5, 3].
+    //   ⟺ a ∈ [−30, 36]: all of [−5, 3]. The second stage is the minimax of g₁, g₂: −2/3.
     let e = agent(0.0, 0.0, 20.0, 0.0);
     let others = [
         agent(8.0, 6.0, 17.35, 0.0),
@@ -813,14 +814,50 @@ fn least_violation_with_a_flat_minimum_takes_the_point_nearest_u_nom() {
         .collect();
     assert_eq!(terms[2].a, 0.0);
     close(terms[2].t, 100.0, 1e-12, "T₀");
-    for (u_nom, want) in [(1.5, 1.5), (-7.0, LO), (9.0, HI)] {
+    for u_nom in [1.5, -7.0, 9.0] {
         close(
             least_violation(&terms, 1.0, DT, LO, HI, u_nom),
-            want,
-            1e-9,
-            "flat minimum",
+            -2.0 / 3.0,
+            1e-8,
+            "second stage",
         );
     }
+    // Only the flat line: every action is as good, ū clipped wins.
+    for (u_nom, want) in [(1.5, 1.5), (-7.0, LO), (9.0, HI)] {
+        close(
+            least_violation(&terms[2..], 1.0, DT, LO, HI, u_nom),
+            want,
+            1e-12,
+            "flat only",
+        );
+    }
+}
+
+#[test]
+fn a_vehicle_alongside_inside_r_safe_does_not_hide_the_vehicle_ahead() {
+    // Ego at the origin at 20 m/s; one vehicle beside it at (0, −5) at the same speed (h = −39,
+    // A = 0: infeasible for every α, and no action changes its violation); one ahead at (15, 0)
+    // at 14 m/s. Alone, the vehicle ahead makes the filter brake hard; alongside the other, the
+    // least-violation action must still brake, not apply ū = 3 into the vehicle ahead.
+    let e = agent(0.0, 0.0, 20.0, 0.0);
+    let ahead = agent(15.0, 0.0, 14.0, 0.0);
+    let beside = agent(0.0, -5.0, 20.0, 0.0);
+    let mut f = filter_with(FilterMode::Adaptive, 1.0);
+    let run = |f: &mut SafetyFilter, others: &[Agent]| {
+        f.filter(&FilterInput {
+            ego: &e,
+            dir: Vec2::x(),
+            others,
+            u_nominal: 3.0,
+            alpha_nominal: None,
+        })
+    };
+    let alone = run(&mut f, &[ahead]);
+    assert!(alone.feasible);
+    close(alone.u, LO, 1e-9, "ahead alone: brake");
+    let both = run(&mut f, &[ahead, beside]);
+    assert!(!both.feasible && both.alpha_min.is_infinite());
+    close(both.u, LO, 1e-9, "ahead and beside: still brake");
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -1145,4 +1182,123 @@ fn planar_feasibility_matches_clarabel() {
         feasible_count > 300 && agree - feasible_count > 300,
         "both verdicts must be exercised: {feasible_count} of {agree}"
     );
+}
+
+// ---------------------------------------------------------------------------------------------
+// 10. Paper mode (Algorithm 1), the speed-limit bounds, α·Δt.
+// ---------------------------------------------------------------------------------------------
+
+#[test]
+fn paper_mode_applies_the_alpha_feasible_predicted_at_the_previous_step() {
+    // Ego at the origin at 39.8 m/s along +x (v_max = 40: hi = 2); the other 20 m behind at
+    // 41 m/s, accelerating at 0.5 m/s² (known); ᾱ = 0.126, ū = 2. Step 1 at α = ᾱ:
+    //   Δv = −1.2 − 0.05 = −1.25, T = 50, h = 336, A = −4: a ≥ (50 − 0.126·336)/4 = 1.916, so
+    //   u₁ = ū = 2 (α_feasible there, (−4·2 + 50)/336 = 0.125, is just below ᾱ).
+    // The prediction (ego at v_max, so hi = 0; the gap closing) has α_feasible ≈ 0.132 > ᾱ.
+    let e = agent(0.0, 0.0, 39.8, 0.0);
+    let mut m = agent(-20.0, 0.0, 41.0, 0.0);
+    m.acc = Vec2::new(0.5, 0.0);
+    let mut f = filter_with(FilterMode::Paper, 0.126);
+    fn inp<'a>(ego: &'a Agent, others: &'a [Agent], alpha_nominal: Option<f64>) -> FilterInput<'a> {
+        FilterInput {
+            ego,
+            dir: Vec2::x(),
+            others,
+            u_nominal: 2.0,
+            alpha_nominal,
+        }
+    }
+    // Step 1: no prediction yet, so α = ᾱ.
+    let s1 = f.filter(&inp(&e, &[m], None));
+    assert_eq!(s1.alpha, 0.126);
+    assert!(s1.feasible && !s1.active);
+    close(s1.u, 2.0, 1e-12, "u₁");
+    // Forward kinematics with the applied u₁ (ego) and the known acceleration (other), no noise:
+    let v_e = 39.8 + s1.u * DT;
+    let e_pred = agent(v_e * DT, 0.0, v_e, 0.0);
+    let mut m_pred = agent(-20.0 + 41.05 * DT, 0.0, 41.05, 0.0);
+    m_pred.acc = m.acc;
+    let term = pair_term(&e_pred, &Vec2::x(), &m_pred, DT, R, 2.0 * z99());
+    // The effective upper bound at the predicted speed: (40 − v_e)/Δt = 0 < U_max.
+    let hi_pred = ((40.0 - v_e) / DT).max(LO);
+    close(hi_pred, 0.0, 1e-9, "hi at the predicted speed");
+    let (fea, act) = term.boundary_alphas(LO, hi_pred);
+    let (fea_raw, _) = term.boundary_alphas(LO, HI);
+    close(fea, 43.769 / 331.811_025, 1e-3, "α_feasible by hand");
+    assert!(fea > 0.126 && (fea - fea_raw).abs() > 0.01 && (fea - act).abs() > 0.01);
+    // Step 2 (any state; the α comes from the prediction) with a smaller ᾱ of its own.
+    let s2 = f.filter(&inp(&e, &[m], Some(0.01)));
+    close(s2.alpha, fea, 1e-12, "α at step 2 = predicted α_feasible");
+    // A larger ᾱ at step 3 wins over the prediction; reset() forgets the prediction.
+    assert_eq!(f.filter(&inp(&e, &[m], Some(50.0))).alpha, 50.0);
+    f.reset();
+    assert_eq!(f.filter(&inp(&e, &[m], Some(0.01))).alpha, 0.01);
+}
+
+#[test]
+fn speed_limits_bound_the_acceleration_over_the_step() {
+    // v + a·Δt ∈ [0, 40] with Δt = 0.1: hi = (40 − v)/0.1, lo = (0 − v)/0.1, inside [−5, 3].
+    let f = filter_with(FilterMode::Adaptive, 1.0);
+    let cases = [
+        (20.0, (LO, HI)),
+        (39.8, (LO, 2.0)),
+        (0.2, (-2.0, HI)),
+        (40.0, (LO, 0.0)),
+        (0.0, (0.0, HI)),
+        // Outside the limits: the bound that brings the speed back fastest, never empty.
+        (45.0, (LO, LO)),
+        (-1.0, (HI, HI)),
+    ];
+    for (v, (lo, hi)) in cases {
+        let (l, h) = f.effective_bounds(v);
+        close(l, lo, 1e-12, &format!("lo at v = {v}"));
+        close(h, hi, 1e-12, &format!("hi at v = {v}"));
+    }
+    // Through the filter: a large ū at 39.8 m/s is clipped to 2, not 3.
+    let mut f = filter_with(FilterMode::Adaptive, 1.0);
+    let s = f.filter(&FilterInput {
+        ego: &agent(0.0, 0.0, 39.8, 0.0),
+        dir: Vec2::x(),
+        others: &[],
+        u_nominal: 10.0,
+        alpha_nominal: None,
+    });
+    close(s.u, 2.0, 1e-12, "clipped at the speed limit");
+    assert!(!s.active, "clipping to the bounds is not an intervention");
+}
+
+#[test]
+fn alpha_dt_exceeds_flags_alpha_above_one_over_dt() {
+    let mut f = filter_with(FilterMode::Fixed, 1.0);
+    for (alpha, exceeds) in [(9.99, false), (10.0, false), (10.01, true)] {
+        let s = f.filter(&FilterInput {
+            ego: &agent(0.0, 0.0, 20.0, 0.0),
+            dir: Vec2::x(),
+            others: &[],
+            u_nominal: 0.0,
+            alpha_nominal: Some(alpha),
+        });
+        assert_eq!(s.alpha_dt_exceeds, exceeds, "α = {alpha}");
+    }
+}
+
+#[test]
+fn planar_adaptive_is_infeasible_when_no_alpha_exists() {
+    // Another vehicle 5 m away (h = 25 − 64 < 0): no α works, in the planar form as in the 1-D one.
+    let e = agent(0.0, 0.0, 20.0, 0.0);
+    let others = [agent(5.0, 0.0, 20.0, 0.0)];
+    let mut f = filter_with(FilterMode::Adaptive, 1.0);
+    let s = f
+        .filter_planar(&e, &others, Vec2::new(1.0, 0.0), None)
+        .unwrap();
+    assert!(!s.feasible && s.alpha_min.is_infinite());
+    assert!(s.u.x.is_finite() && s.u.y.is_finite());
+    let one_d = f.filter(&FilterInput {
+        ego: &e,
+        dir: Vec2::x(),
+        others: &others,
+        u_nominal: 1.0,
+        alpha_nominal: None,
+    });
+    assert!(!one_d.feasible && one_d.alpha_min.is_infinite());
 }

@@ -114,7 +114,8 @@ fn adaptive_filter_keeps_the_default_scenario_safe_where_none_collides() {
             .map(|_| sim.step_unchecked(u, None))
             .fold(f64::INFINITY, |m, r| m.min(r.min_distance))
     };
-    assert!(run(FilterMode::Adaptive) > 5.0);
+    // Adaptive keeps R_safe (8 m) at this seed, not merely clear of a collision (5 m).
+    assert!(run(FilterMode::Adaptive) > 8.0);
     assert!(run(FilterMode::None) < 5.0);
 }
 
