@@ -42,6 +42,33 @@ fn filter_1d(c: &mut Criterion) {
     g.finish();
 }
 
+/// The infeasible path: fixed α = 1 against a squeeze (one vehicle ahead, one behind) that no
+/// action satisfies, so every call ends in the least-violation action.
+fn filter_least_violation(c: &mut Criterion) {
+    let ego = Agent::new(Vec2::new(0.0, 0.0), Vec2::new(20.0, 0.0));
+    let os = [
+        Agent::new(Vec2::new(8.0, 6.0), Vec2::new(17.35, 0.0)),
+        Agent::new(Vec2::new(-20.0, 0.0), Vec2::new(28.6, 0.0)),
+        Agent::new(Vec2::new(60.0, -3.0), Vec2::new(20.0, 0.0)),
+    ];
+    let mut flt = SafetyFilter::new(FilterConfig {
+        mode: safemerge_core::FilterMode::Fixed,
+        ..FilterConfig::default()
+    })
+    .unwrap();
+    c.bench_function("filter_1d_least_violation/3", |b| {
+        b.iter(|| {
+            flt.filter(black_box(&FilterInput {
+                ego: &ego,
+                dir: Vec2::x(),
+                others: &os,
+                u_nominal: 1.0,
+                alpha_nominal: None,
+            }))
+        })
+    });
+}
+
 fn filter_planar(c: &mut Criterion) {
     let ego = Agent::new(Vec2::new(0.0, 0.0), Vec2::new(20.0, 0.0));
     let os = others(3);
@@ -83,5 +110,12 @@ fn batch_step(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, filter_1d, filter_planar, env_step, batch_step);
+criterion_group!(
+    benches,
+    filter_1d,
+    filter_least_violation,
+    filter_planar,
+    env_step,
+    batch_step
+);
 criterion_main!(benches);

@@ -17,19 +17,21 @@ fn main() {
     let mut obs = vec![0.0f32; env.obs_dim()];
     env.reset(Some(0), &mut obs);
     let t0 = std::time::Instant::now();
-    let mut acc = 0.0;
+    let (mut acc, mut infeasible) = (0.0, 0usize);
     for k in 0..steps {
         let a = [((k * 7) % 11) as f64 / 5.0 - 1.0];
         let tr = env.step_unchecked(&a, &mut obs);
         acc += tr.reward;
+        infeasible += usize::from(!tr.info.feasible);
         if tr.terminated || tr.truncated {
             env.reset(None, &mut obs);
         }
     }
     let dt = t0.elapsed().as_secs_f64();
     println!(
-        "{steps} steps in {dt:.3} s: {:.1} ns/step (checksum {acc:.3})",
-        dt * 1e9 / steps as f64
+        "{steps} steps in {dt:.3} s: {:.1} ns/step (checksum {acc:.3}; {:.1} % of steps infeasible)",
+        dt * 1e9 / steps as f64,
+        100.0 * infeasible as f64 / steps as f64
     );
     println!(
         "size_of: MergeEnv {} B, Simulator {} B, Scenario {} B, SafetyFilter {} B, ChaCha8Rng {} B",

@@ -114,66 +114,100 @@ pub fn least_violation(
     hi: f64,
     u_nom: f64,
 ) -> f64 {
-    let line = |c: &PairTerm| {
+    let lines = |c: &PairTerm| {
         let w = (2.0 * dt * c.dist).max(f64::MIN_POSITIVE);
         (c.a / w, -c.b(alpha) / w) // g(a) = slope·a + offset
     };
+    // The first stage alone is the common case: no allocation, nothing set aside.
     let (mut l, mut u) = (lo, hi);
-    // Vehicles set aside by an earlier stage (allocated only when a flat stage occurs).
     let mut aside: Vec<bool> = Vec::new();
     loop {
-        let lines = || {
-            terms
-                .iter()
-                .enumerate()
-                .filter(|(i, _)| !aside.get(*i).copied().unwrap_or(false))
-                .map(|(_, c)| line(c))
+        let stage = if aside.is_empty() {
+            minimax_stage(terms, lines, |_| false, l, u)
+        } else {
+            minimax_stage(terms, lines, |i| aside[i], l, u)
         };
-        if lines().next().is_none() {
-            return u_nom.clamp(l, u);
+        let Some(Stage { tl, tu, flat_floor }) = stage else {
+            return u_nom.clamp(l, u); // every vehicle set aside
+        };
+        if tl > tu {
+            return 0.5 * (tl + tu);
         }
-        let worst = |a: f64| {
-            lines()
-                .map(|(s, o)| s * a + o)
-                .fold(f64::NEG_INFINITY, f64::max)
+        let Some(floor) = flat_floor else {
+            return u_nom.clamp(tl, tu);
         };
-        let mut best_v = worst(l).min(worst(u));
-        for (si, oi) in lines().filter(|&(s, _)| s > 0.0) {
-            for (sj, oj) in lines().filter(|&(s, _)| s < 0.0) {
+        aside.resize(terms.len(), false);
+        for (i, c) in terms.iter().enumerate() {
+            aside[i] |= is_flat_at(lines(c), floor);
+        }
+        (l, u) = (tl, tu);
+    }
+}
+
+/// One stage of [`least_violation`]: the tie set [tl, tu] of the minimum of the largest violation
+/// over [l, u] (vehicles with `skip(i)` left out) and, when the maximum is flat there, the floor
+/// above which a line counts as flat over the whole tie set (those are set aside next).
+struct Stage {
+    tl: f64,
+    tu: f64,
+    flat_floor: Option<f64>,
+}
+
+/// Whether the line (slope, offset) is flat (a vehicle abreast of the ego: slope −cos 90° = 0,
+/// up to rounding) at or above `floor`.
+fn is_flat_at((s, o): (f64, f64), floor: f64) -> bool {
+    s.abs() <= 1e-12 && o >= floor
+}
+
+fn minimax_stage(
+    terms: &[PairTerm],
+    line: impl Fn(&PairTerm) -> (f64, f64),
+    skip: impl Fn(usize) -> bool,
+    l: f64,
+    u: f64,
+) -> Option<Stage> {
+    let kept = || {
+        terms
+            .iter()
+            .enumerate()
+            .filter(|&(i, _)| !skip(i))
+            .map(|(_, c)| line(c))
+    };
+    kept().next()?;
+    let worst = |a: f64| kept().fold(f64::NEG_INFINITY, |m, (s, o)| m.max(s * a + o));
+    let mut best_v = worst(l).min(worst(u));
+    for (si, oi) in kept() {
+        if si <= 0.0 {
+            continue;
+        }
+        for (sj, oj) in kept() {
+            if sj < 0.0 {
                 let a = (oj - oi) / (si - sj);
                 if a >= l && a <= u {
                     best_v = best_v.min(worst(a));
                 }
             }
         }
-        // Every point where the worst violation is within rounding of the minimum.
-        let tol = REL_TOL * (1.0 + best_v.abs());
-        let (mut tl, mut tu) = (l, u);
-        for (s, o) in lines() {
-            let rhs = best_v + tol - o;
-            if s > 0.0 {
-                tu = tu.min(rhs / s);
-            } else if s < 0.0 {
-                tl = tl.max(rhs / s);
-            }
-        }
-        if tl > tu {
-            return 0.5 * (tl + tu);
-        }
-        // The lines at the minimum over the whole tie set (within rounding): flat there.
-        let on_top = |&(s, o): &(f64, f64)| {
-            let (a, b) = (s * tl + o, s * tu + o);
-            a.min(b) >= best_v - tol
-        };
-        if tu - tl <= tol || !lines().any(|ln| on_top(&ln)) {
-            return u_nom.clamp(tl, tu);
-        }
-        aside.resize(terms.len(), false);
-        for (i, c) in terms.iter().enumerate() {
-            aside[i] |= on_top(&line(c));
-        }
-        (l, u) = (tl, tu);
     }
+    // Every point where the worst violation is within rounding of the minimum.
+    let tol = REL_TOL * (1.0 + best_v.abs());
+    let (mut tl, mut tu) = (l, u);
+    for (s, o) in kept() {
+        let rhs = best_v + tol - o;
+        if s > 0.0 {
+            tu = tu.min(rhs / s);
+        } else if s < 0.0 {
+            tl = tl.max(rhs / s);
+        }
+    }
+    // The maximum is flat over the tie set when a flat line is at the minimum.
+    let floor = best_v - tol;
+    let flat = tl < tu && kept().any(|ln| is_flat_at(ln, floor));
+    Some(Stage {
+        tl,
+        tu,
+        flat_floor: flat.then_some(floor),
+    })
 }
 
 /// Whether {u ∈ [lo, hi]² : r_k·u ≤ g_k ∀k} is non-empty (up to rounding), exactly: for each
