@@ -409,6 +409,26 @@ proptest! {
     #![proptest_config(ProptestConfig { cases: 512, ..ProptestConfig::default() })]
 
     #[test]
+    fn least_violation_is_no_worse_than_any_point_of_a_fine_grid(s in arb_state(), alpha in 0.0f64..3.0, u_nom in -10.0f64..10.0) {
+        // Independent check of the minimax: the largest normalized violation at the returned
+        // action is within rounding of the smallest over 4001 points of [lo, hi].
+        let (terms, lo, hi) = build_terms(&s);
+        let worst = |a: f64| {
+            terms
+                .iter()
+                .map(|c| (c.a * a - c.b(alpha)) / (2.0 * DT * c.dist))
+                .fold(f64::NEG_INFINITY, f64::max)
+        };
+        let u = least_violation(&terms, alpha, DT, lo, hi, u_nom);
+        prop_assert!(u >= lo && u <= hi, "u = {u} outside [{lo}, {hi}]");
+        let grid_min = (0..=4000)
+            .map(|k| worst(lo + (hi - lo) * k as f64 / 4000.0))
+            .fold(f64::INFINITY, f64::min);
+        let w = worst(u);
+        prop_assert!(w <= grid_min + 1e-7 * (1.0 + grid_min.abs()), "worst(u) = {w} > grid minimum {grid_min}");
+    }
+
+    #[test]
     fn alpha_min_is_the_exact_smallest_feasible_alpha(s in arb_state()) {
         let (terms, lo, hi) = build_terms(&s);
         prop_assert!(terms.iter().all(|t| t.h > 0.0));
