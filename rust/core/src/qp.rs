@@ -114,7 +114,7 @@ pub fn least_violation(
     hi: f64,
     u_nom: f64,
 ) -> f64 {
-    let lines = |c: &PairTerm| {
+    let line = |c: &PairTerm| {
         let w = (2.0 * dt * c.dist).max(f64::MIN_POSITIVE);
         (c.a / w, -c.b(alpha) / w) // g(a) = slope·a + offset
     };
@@ -123,9 +123,9 @@ pub fn least_violation(
     let mut aside: Vec<bool> = Vec::new();
     loop {
         let stage = if aside.is_empty() {
-            minimax_stage(terms, lines, |_| false, l, u)
+            minimax_stage(terms, line, |_| false, l, u)
         } else {
-            minimax_stage(terms, lines, |i| aside[i], l, u)
+            minimax_stage(terms, line, |i| aside[i], l, u)
         };
         let Some(Stage { tl, tu, flat_floor }) = stage else {
             return u_nom.clamp(l, u); // every vehicle set aside
@@ -138,15 +138,15 @@ pub fn least_violation(
         };
         aside.resize(terms.len(), false);
         for (i, c) in terms.iter().enumerate() {
-            aside[i] |= is_flat_at(lines(c), floor);
+            aside[i] |= is_flat_at(line(c), floor);
         }
         (l, u) = (tl, tu);
     }
 }
 
 /// One stage of [`least_violation`]: the tie set [tl, tu] of the minimum of the largest violation
-/// over [l, u] (vehicles with `skip(i)` left out) and, when the maximum is flat there, the floor
-/// above which a line counts as flat over the whole tie set (those are set aside next).
+/// over [l, u] (vehicles with `skip(i)` left out) and, when the maximum is flat there (a flat
+/// line at the minimum), the floor at or above which flat lines are set aside next.
 struct Stage {
     tl: f64,
     tu: f64,
