@@ -251,7 +251,8 @@ impl SafetyFilter {
         (qp::alpha_min(&self.terms, lo, hi), lo, hi)
     }
 
-    /// Filters ū (1-D, u_e = a·t_e).
+    /// Filters ū (1-D, u_e = a·t_e). Inputs must be finite (the Python bindings check them):
+    /// non-finite ones never panic, but what comes out of them is meaningless.
     pub fn filter(&mut self, inp: &FilterInput<'_>) -> FilterStep {
         let (alpha_min, lo, hi) = self.terms_and_alpha_min(inp.ego, &inp.dir, inp.others);
         let alpha_nom = inp.alpha_nominal.unwrap_or(self.cfg.alpha);
