@@ -43,13 +43,16 @@ def test_fixed_alpha_is_infeasible_for_a_stretch_and_adaptive_is_not():
     r = ex.fixed_vs_adaptive(seed=0)
     fixed, trad, adaptive = r["runs"]["fixed"], r["runs"]["fixed_nominal"], r["runs"]["adaptive"]
     assert fixed["infeasible_intervals"] and trad["infeasible_intervals"]
-    assert trad["infeasible_steps"] >= 20
+    assert trad["infeasible_steps"] >= 15  # a stretch of steps (77 to the collision at 95)
     assert trad["violation_steps"] > 0  # the traditional CBF violates R_safe ...
     assert adaptive["infeasible_steps"] == 0 and adaptive["violation_steps"] == 0  # ... adaptive does not
     # Adaptive raises alpha exactly where the fixed-alpha set is empty.
     assert adaptive["raised_intervals"][0][0] == fixed["infeasible_intervals"][0][0]
     # One vehicle: the least-violation action is the singleton set at alpha*.
     assert r["fixed_equals_adaptive"]
+    # The traditional CBF collides, and its recording ends there (nothing after vehicles overlap).
+    assert trad["collision"]
+    assert trad["distances"][-1].min() < 5.0 and (trad["distances"][:-1].min(axis=1) >= 5.0).all()
 
 
 def test_alpha_orders_activation_and_trajectories_agree_before():
@@ -75,6 +78,11 @@ def test_initial_conditions_reproduce_the_papers_slots():
         # alpha = 1 acts first (alpha = 15 later or never before the merge zone ends).
         f1, f15 = res[case][1.0]["full"]["first_active"], res[case][15.0]["full"]["first_active"]
         assert f1 is not None and (f15 is None or f1 < f15)
+    # Past merge_end, a run that collides reports the collision, not a slot.
+    for case in ("case1", "case2"):
+        for a in ex.CASE_ALPHAS:
+            full = res[case][a]
+            assert full["full_slot"].startswith("collided") == bool(full["full"]["collision"]), (case, a)
 
 
 def test_figures_are_written(tmp_path):
@@ -91,3 +99,13 @@ def test_cli_experiment_runs(tmp_path, capsys):
     assert main(["experiment", "validity", "--trials", "30", "--out", str(tmp_path), "--sample", "3"]) == 0
     assert "adaptive / exact" in capsys.readouterr().out
     assert (tmp_path / "validity.png").exists()
+
+
+def test_cli_trial_counts(capsys):
+    from safemerge.cli import main
+
+    assert main(["experiment", "validity", "--trials", "0", "--out", ""]) == 0
+    assert "| adaptive / exact | 0 |" in capsys.readouterr().out  # zero trials is zero, not the default
+    with pytest.raises(SystemExit):
+        main(["experiment", "validity", "--trials", "-5"])
+    assert "--trials" in capsys.readouterr().err

@@ -163,4 +163,5 @@ def trace(
     steps: Optional[int] = None,
     stop_at_end: bool = False,
     seed: int = 0,
+    stop_at_collision: bool = True,
 ) -> dict[str, npt.NDArray[Any]]: ...

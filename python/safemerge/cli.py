@@ -38,6 +38,14 @@ def _bench(args) -> int:
     return bench_main(args)
 
 
+def _count(text: str) -> int:
+    """An argparse type: an int >= 0."""
+    n = int(text)
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"expected an int >= 0, got {n}")
+    return n
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="safemerge", description=__doc__)
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -64,7 +72,7 @@ def main(argv=None) -> int:
 
     e = sub.add_parser("experiment", help="reproduce an experiment of the paper's Section IV: print its tables, write its figures")
     e.add_argument("name", choices=["validity", "fixed_vs_adaptive", "alpha", "initial_conditions", "beyond", "all"])
-    e.add_argument("--trials", type=int, default=None, help="trials of the validity study (default: 400; beyond: 100000)")
+    e.add_argument("--trials", type=_count, default=None, help="trials of the validity study (default: 400; beyond: 100000)")
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--out", default="docs/figures", help="directory for the PNG figures ('' to write none)")
     e.add_argument("--chance", default="exact", choices=["exact", "paper", "all"], help="validity: chance-constraint form")

@@ -152,6 +152,8 @@ class SafeMergeEnv(gym.Env):
             0,
         )
         self.render_mode = render_mode
+        # One frame per step, played at real time (dt is the scenario's).
+        self.metadata = {**type(self).metadata, "render_fps": round(1.0 / self._core.filter_config()["dt"])}
         self.action_space = spaces.Box(-1.0, 1.0, (self._core.action_dim,), np.float32)
         self.observation_space = spaces.Box(-1.0, 1.0, (self._core.obs_dim,), np.float32)
         self._needs_reset = True

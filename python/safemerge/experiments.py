@@ -300,7 +300,7 @@ def alpha_effect(alphas: Sequence[float] = ALPHAS, seed: int = 0, extra: Sequenc
             "runs": runs,
             "alphas": [float(a) for a in alphas],
             "first_active": firsts,
-            "identical_until": (_first(diff) or n) - 1,
+            "identical_until": (n if _first(diff) is None else _first(diff)) - 1,
             "ordered": all(x is not None for x in firsts) and all(a < b for a, b in zip(firsts, firsts[1:])),
         }
     return out
@@ -336,7 +336,9 @@ def initial_conditions(alphas: Sequence[float] = CASE_ALPHAS, seed: int = 0, see
                 "end_time": float(tr["time"][-1]),
                 "slots_over_seeds": tally,
                 "full": _run(full, a),
-                "full_slot": SLOTS[int((full["others_s"][-1] < full["ego_s"][-1]).sum())],
+                # A recording stops at a collision: there is no slot after it.
+                "full_slot": f"collided at {full['time'][-1]:.1f} s" if full["collision"].any()
+                else SLOTS[int((full["others_s"][-1] < full["ego_s"][-1]).sum())],
             }
         out[case] = res
     return out
@@ -493,7 +495,7 @@ def plot_alpha(res: dict, key: str, path) -> Path:
             for ax in axs:
                 ax.axvline(run["time"][run["first_active"]], color=c, lw=0.6, ls=":")
     axs[1].plot(r["runs"][alphas[0]]["time"], r["runs"][alphas[0]]["others_v"][:, 0], color="k", lw=0.8, ls="--", label="merging vehicle")
-    axs[0].axhline(8.0, color="k", ls="--", lw=1)
+    axs[0].axhline(scenario(r["scenario"])["filter"]["r_safe"], color="k", ls="--", lw=1, label="R_safe")
     what = "merging behind" if key == "behind" else "merging ahead"
     axs[0].set(ylabel="distance [m]", title=f"{what}: identical until step {r['identical_until']}", ylim=(0, None))
     axs[0].legend(fontsize=8)
@@ -586,7 +588,7 @@ def validity_table(studies: Sequence[dict], label: Optional[Callable[[dict], str
             f"{s['trials_with_infeasible']} ({s['infeasible_steps']})",
             f"{s['trials_with_alpha_dt']} ({s['alpha_dt_steps']})",
             f"{s['min_distance']:.2f}",
-            f"{q['q0.001']:.2f} / {q['q0.01']:.2f} / {q['q0.5']:.2f}",
+            f"{q['q0.001']:.2f} / {q['q0.01']:.2f} / {q['q0.5']:.2f}" if q else "–",
             f"{r['seconds']:.1f}",
         ])
     return _table(head, rows)
@@ -599,7 +601,7 @@ def _print(*a):
 def _run_validity(args) -> None:
     modes = MODES if args.mode == "all" else (args.mode,)
     chances = CHANCES if args.chance == "all" else (args.chance,)
-    trials = args.trials or 400
+    trials = 400 if args.trials is None else args.trials
     ar = tuple(args.alpha_range) if args.alpha_range else VALIDITY_ALPHA_RANGE
     studies, panels = [], []
     for m in modes:
@@ -650,6 +652,10 @@ def _run_alpha(args) -> None:
             _print(f"figure: {plot_alpha(res, key, Path(args.out) / f'alpha_{key}.png')}")
 
 
+def _step(k: Optional[int]):
+    return "never" if k is None else k
+
+
 def _run_cases(args) -> None:
     seeds = 20
     res = initial_conditions(seed=args.seed, seeds=seeds)
@@ -659,7 +665,7 @@ def _run_cases(args) -> None:
         for a, r in res[case].items():
             tally = ", ".join(f"{k}: {v}" for k, v in r["slots_over_seeds"].items())
             rows.append([case, f"{a:g}", r["slot"], r["paper_slot"], r["slot"] == r["paper_slot"], tally, f"{r['end_time']:.1f}", f"{r['min_distance']:.2f}",
-                         r["first_active"] if r["first_active"] is not None else "never", r["full"]["first_active"], r["full_slot"], f"{r['full']['min_distance']:.2f}"])
+                         _step(r["first_active"]), _step(r["full"]["first_active"]), r["full_slot"], f"{r['full']['min_distance']:.2f}"])
     _print(_table(["case", "ᾱ", "slot (ours)", "slot (paper)", "match", f"slots over {seeds} seeds", "merge_end reached [s]", "min distance to merge_end",
                    "first active step to merge_end", "first active step in 30 s", "slot after 30 s", "min distance over 30 s"], rows))
     if args.out:
@@ -667,7 +673,7 @@ def _run_cases(args) -> None:
 
 
 def _run_beyond(args) -> None:
-    trials = args.trials or 100_000
+    trials = 100_000 if args.trials is None else args.trials
     rows = beyond(trials, args.seed, progress=trials >= 20_000)
     _print(f"\n## beyond the paper: validity study variants, adaptive α, exact chance, ᾱ ~ U(0.1, 1), {trials} trials each, seed {args.seed}\n")
     _print(validity_table(rows, label=lambda r: r["label"]))

@@ -37,8 +37,10 @@ def write_gif(path, env_id: str = "SafeMerge-v0", filter: str = "adaptive", poli
         frames.append(env.render())
         if term or trunc:
             break
+    frame_ms = round(1000 / env.metadata["render_fps"])  # one frame per env step of dt
     env.close()
     path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     images = [Image.fromarray(f) for f in frames]
-    images[0].save(path, save_all=True, append_images=images[1:], duration=100, loop=0)
+    images[0].save(path, save_all=True, append_images=images[1:], duration=frame_ms, loop=0)
     return path

@@ -516,6 +516,8 @@ pub struct TraceConfig {
     pub steps: Option<usize>,
     /// Stop when the ego passes `road.merge_end` or collides (else run all steps).
     pub stop_at_end: bool,
+    /// Stop at a collision (default): what follows has vehicles passing through each other.
+    pub stop_at_collision: bool,
     pub seed: u64,
 }
 
@@ -529,6 +531,7 @@ impl TraceConfig {
             fallback: Fallback::LeastViolation,
             steps: None,
             stop_at_end: false,
+            stop_at_collision: true,
             seed: 0,
         }
     }
@@ -553,7 +556,7 @@ pub fn run_trace(cfg: &TraceConfig) -> Result<Trace> {
     for _ in 0..cfg.steps.unwrap_or(cfg.scenario.steps) {
         let rec = runner.step(u_nom, cfg.alpha_nominal);
         tr.push(&runner.sim, Some(&rec));
-        if cfg.stop_at_end && runner.finished(&rec) {
+        if (cfg.stop_at_end && runner.finished(&rec)) || (cfg.stop_at_collision && rec.collision) {
             break;
         }
     }

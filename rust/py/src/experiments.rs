@@ -239,9 +239,10 @@ fn validity_trial_trace<'py>(
 /// One recorded rollout with a constant ū (default: the scenario's `ego.u_nominal`) and ᾱ
 /// (default: the scenario's `filter.alpha`). `fallback="nominal"`: apply ū whenever the
 /// constraint set is empty (a CBF-QP that just fails). Returns a dict of arrays; row 0 is the
-/// start, per-vehicle arrays are (rows, n_others).
+/// start, per-vehicle arrays are (rows, n_others). The rollout stops at a collision unless
+/// `stop_at_collision=False`, and also at the end of the merge zone with `stop_at_end=True`.
 #[pyfunction]
-#[pyo3(signature = (scenario, u_nominal=None, alpha_nominal=None, fallback="least_violation", steps=None, stop_at_end=false, seed=0))]
+#[pyo3(signature = (scenario, u_nominal=None, alpha_nominal=None, fallback="least_violation", steps=None, stop_at_end=false, seed=0, stop_at_collision=true))]
 #[allow(clippy::too_many_arguments)]
 fn trace<'py>(
     py: Python<'py>,
@@ -252,6 +253,7 @@ fn trace<'py>(
     steps: Option<usize>,
     stop_at_end: bool,
     seed: u64,
+    stop_at_collision: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
     let mut cfg = ex::TraceConfig::new(scenario_from_py(scenario)?);
     cfg.u_nominal = u_nominal;
@@ -259,6 +261,7 @@ fn trace<'py>(
     cfg.fallback = Fallback::parse(fallback).map_err(py_err)?;
     cfg.steps = steps;
     cfg.stop_at_end = stop_at_end;
+    cfg.stop_at_collision = stop_at_collision;
     cfg.seed = seed;
     let tr = py.allow_threads(|| ex::run_trace(&cfg)).map_err(py_err)?;
     trace_dict(py, &tr)
