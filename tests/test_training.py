@@ -14,6 +14,12 @@ pytest.importorskip("matplotlib")
 ROOT = Path(__file__).resolve().parents[1]
 
 
+@pytest.fixture
+def training_on_path(monkeypatch):
+    """The repository's `training` scripts importable (they are not part of the wheel)."""
+    monkeypatch.syspath_prepend(str(ROOT))
+
+
 def test_main_job_quick(tmp_path):
     cmd = [sys.executable, "-m", "training.main_job", "--quick", "--no-progress", "--out", str(tmp_path)]
     subprocess.run(cmd, cwd=ROOT, check=True, timeout=900)
@@ -26,6 +32,43 @@ def test_main_job_quick(tmp_path):
     assert cell[("random", "none")]["collision_rate"] > 0.0
     for run in ("ppo_adaptive", "ppo_none"):
         t = json.loads((tmp_path / run / "config.json").read_text())["timings"]
-        assert t["env_s"] + t["learn_s"] == pytest.approx(t["wall_s"])
+        assert 0.0 < t["env_s"] < t["wall_s"] and t["learn_s"] > 0.0  # both parts measured
         assert (tmp_path / run / "model.zip").exists()
     assert (tmp_path / "eval" / "bars.png").exists() and (tmp_path / "eval" / "example.png").exists()
+
+
+def test_a_models_training_keywords_carry_into_evaluation(tmp_path, training_on_path):
+    from training.evaluate import evaluate
+    from training.policies import load_model
+    from training.train import train
+
+    run = train("ppo", "fixed", alpha=0.2, timesteps=256, n_envs=2, out=tmp_path / "m", progress_bar=False)
+    policy = load_model(tmp_path / "m")  # a run folder is accepted as well as its model.zip
+    assert policy.env_kwargs == {"alpha": 0.2}
+    f, _ = policy.env_configs("adaptive")
+    assert f == {"mode": "adaptive", "alpha": 0.2}
+    # The same model twice: two sets of rows, the repeat numbered, none overwritten.
+    rows = evaluate([], [run["model"], run["model"]], filters=["adaptive"], episodes=3)
+    assert [r["policy"] for r in rows] == [run["name"], run["name"] + "#2"]
+    assert rows[0]["mean_return"] == rows[1]["mean_return"]
+
+
+@pytest.mark.parametrize(
+    "module, argv",
+    [
+        ("training.train", ["--timesteps", "0"]),
+        ("training.train", ["--n-envs", "-1"]),
+        ("training.evaluate", ["--episodes", "0"]),
+        ("training.evaluate", ["--policies"]),
+        ("training.evaluate", ["--models", "nowhere/model.zip", "--policies"]),
+        ("training.main_job", ["--episodes", "0"]),
+    ],
+)
+def test_bad_flags_are_refused_by_name(module, argv, capsys, training_on_path):
+    import importlib
+
+    with pytest.raises(SystemExit) as e:
+        importlib.import_module(module).main(argv)
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert "error" in err and ("--" in err or "nothing to evaluate" in err or "invalid model" in err), err

@@ -13,6 +13,7 @@ import argparse
 import csv
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 from typing import Iterable, Optional, Sequence
 
@@ -21,8 +22,12 @@ import numpy as np
 import safemerge as sm
 
 from training.policies import BASELINES, V_SCALE, Policy, make_policy
+from training.train import positive_int
 
 FILTERS = ("none", "fixed", "paper", "adaptive")
+# Evaluation starts are seeded from here (env i: EVAL_SEED + i), apart from the training envs'
+# first starts (seed + i for the training seed).
+EVAL_SEED = 10_000
 # column -> (table header, format)
 METRICS = {
     "collision_rate": ("collision", "{:.3f}"),
@@ -39,7 +44,7 @@ METRICS = {
 
 def run_cell(policy: Policy, filter_mode: str, episodes: int, seed: int, scenario: str = "random") -> dict:
     """The metrics of `policy` under `filter_mode` over `episodes` seeded episodes."""
-    env = sm.BatchEnv(episodes, scenario, *sm.core_configs(filter=filter_mode, action=policy.action), seed, "same_step")
+    env = sm.BatchEnv(episodes, scenario, *policy.env_configs(filter_mode), seed, "same_step")
     dt = float(sm.load_scenario(scenario)["filter"]["dt"])
     obs = env.reset(seed)
     active = np.ones(episodes, dtype=bool)
@@ -126,7 +131,7 @@ def plot_bars(rows: Sequence[dict], path: Path) -> None:
 
 def rollout_example(policy: Policy, filter_mode: str, seed: int, scenario: str = "random") -> dict:
     """One episode through `safemerge.MergeEnv`: time, smallest distance, alpha, alpha_min."""
-    env = sm.MergeEnv(scenario, *sm.core_configs(filter=filter_mode, action=policy.action), seed)
+    env = sm.MergeEnv(scenario, *policy.env_configs(filter_mode), seed)
     obs = env.reset(seed)
     trace = {"t": [], "distance": [], "alpha": [], "alpha_min": []}
     for step in range(env.max_episode_steps):
@@ -170,7 +175,7 @@ def evaluate(
     models: Sequence[str] = (),
     filters: Sequence[str] = FILTERS,
     episodes: int = 200,
-    seed: int = 0,
+    seed: int = EVAL_SEED,
     out: Optional[str | Path] = None,
     example: Optional[str] = None,
     scenario: str = "random",
@@ -179,28 +184,44 @@ def evaluate(
     `example` (a policy name or model path, default the last of policies + models) is the
     policy of the example-episode plot."""
     specs = list(policies) + [str(m) for m in models]
-    rows = [run_cell(make_policy(s, seed), f, episodes, seed, scenario) for s in specs for f in filters]
+    if not specs:
+        raise ValueError("nothing to evaluate: give at least one policy or model")
+    example = example or specs[-1]
+    make_policy(example, seed)  # a bad example policy fails here, not after the whole matrix
+    # Two models of the same configuration share a name: number the repeats so no cell is lost.
+    names, seen = [], {}
+    for s in specs:
+        name = make_policy(s, seed).name
+        seen[name] = seen.get(name, 0) + 1
+        names.append(name if seen[name] == 1 else f"{name}#{seen[name]}")
+    # Each cell gets a fresh policy (the random one re-seeded), so every cell sees the same actions.
+    rows = [run_cell(replace(make_policy(s, seed), name=n), f, episodes, seed, scenario) for s, n in zip(specs, names) for f in filters]
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         write_results(rows, out)
         plot_bars(rows, out / "bars.png")
-        plot_example(example or specs[-1], filters, seed, out / "example.png", scenario)
+        plot_example(example, filters, seed, out / "example.png", scenario)
     return rows
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--episodes", type=int, default=200)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--models", nargs="*", default=[], metavar="PATH", help="trained model.zip files")
+    p.add_argument("--episodes", type=positive_int, default=200)
+    p.add_argument("--seed", type=int, default=EVAL_SEED, help=f"env i starts from seed + i (default {EVAL_SEED}: apart from the training starts)")
+    p.add_argument("--models", nargs="*", default=[], metavar="PATH", help="trained model.zip files (or their run folders)")
     p.add_argument("--filters", nargs="+", default=list(FILTERS), choices=FILTERS)
     p.add_argument("--policies", nargs="*", default=list(BASELINES), choices=BASELINES)
     p.add_argument("--example", default=None, help="policy of the example-episode plot")
     p.add_argument("--scenario", default="random")
     p.add_argument("--out", default="runs/eval")
     args = p.parse_args(argv)
-    rows = evaluate(args.policies, args.models, args.filters, args.episodes, args.seed, args.out, args.example, args.scenario)
+    if not args.policies and not args.models:
+        p.error("nothing to evaluate: give --policies or --models")
+    try:
+        rows = evaluate(args.policies, args.models, args.filters, args.episodes, args.seed, args.out, args.example, args.scenario)
+    except ValueError as e:
+        p.error(str(e))
     print(format_table(rows))
     print(f"\nwrote {args.out}/eval.csv, eval.json, bars.png, example.png")
     return 0

@@ -15,9 +15,9 @@ import json
 import time
 from pathlib import Path
 
-from training.evaluate import format_table, evaluate
+from training.evaluate import EVAL_SEED, evaluate, format_table
 from training.policies import BASELINES
-from training.train import format_timings, train
+from training.train import format_timings, positive_int, train
 
 
 def run(out: str | Path = "runs/main", timesteps: int = 200_000, episodes: int = 500, seed: int = 0, progress_bar: bool = True) -> dict:
@@ -27,7 +27,8 @@ def run(out: str | Path = "runs/main", timesteps: int = 200_000, episodes: int =
     runs = {f: train("ppo", f, timesteps=timesteps, seed=seed, out=out / f"ppo_{f}", progress_bar=progress_bar) for f in ("adaptive", "none")}
     t_train = time.perf_counter() - t0
     models = [r["model"] for r in runs.values()]
-    rows = evaluate(BASELINES, models, episodes=episodes, seed=seed, out=out / "eval", example=runs["adaptive"]["model"])
+    # Held-out starts: the evaluation seeds begin where no training env's first start lies.
+    rows = evaluate(BASELINES, models, episodes=episodes, seed=seed + EVAL_SEED, out=out / "eval", example=runs["adaptive"]["model"])
     summary = {
         "timesteps": timesteps,
         "episodes": episodes,
@@ -49,14 +50,14 @@ def run(out: str | Path = "runs/main", timesteps: int = 200_000, episodes: int =
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--quick", action="store_true", help="smoke version: 4096 timesteps, 20 episodes")
-    p.add_argument("--timesteps", type=int, default=None, help="per training run (default 200000, 4096 with --quick)")
-    p.add_argument("--episodes", type=int, default=None, help="per evaluation cell (default 500, 20 with --quick)")
+    p.add_argument("--timesteps", type=positive_int, default=None, help="per training run (default 200000, 4096 with --quick)")
+    p.add_argument("--episodes", type=positive_int, default=None, help="per evaluation cell (default 500, 20 with --quick)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-progress", action="store_true", help="disable the progress bars")
     p.add_argument("--out", default="runs/main")
     args = p.parse_args(argv)
-    timesteps = args.timesteps or (4096 if args.quick else 200_000)
-    episodes = args.episodes or (20 if args.quick else 500)
+    timesteps = args.timesteps if args.timesteps is not None else (4096 if args.quick else 200_000)
+    episodes = args.episodes if args.episodes is not None else (20 if args.quick else 500)
     run(args.out, timesteps, episodes, args.seed, progress_bar=not args.no_progress)
     return 0
 

@@ -8,7 +8,7 @@ mapped linearly to the nominal acceleration u_bar in [U_MIN, U_MAX].
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
@@ -22,11 +22,19 @@ BASELINES = ("random", "constant", "gap")
 
 @dataclass
 class Policy:
-    """A named batched policy and the env action mode it expects."""
+    """A named batched policy, the env action mode it expects, and the other env keywords it was
+    trained with (a model's `alpha`, say), which the evaluation applies under every filter mode."""
 
     name: str
     act: Callable[[np.ndarray], np.ndarray]
     action: str = "accel"
+    env_kwargs: dict = field(default_factory=dict)
+
+    def env_configs(self, filter_mode: str) -> tuple[dict, dict]:
+        """The (filter, env) dicts of the core for this policy under `filter_mode`."""
+        import safemerge as sm
+
+        return sm.core_configs(filter=filter_mode, action=self.action, **self.env_kwargs)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         return self.act(np.asarray(obs, dtype=np.float32))
@@ -139,12 +147,19 @@ def gap_policy(
 def load_model(path: str | Path) -> Policy:
     """A trained SB3 model (PPO or SAC) acting deterministically; reads `config.json` beside it."""
     path = Path(path)
-    config = json.loads((path.parent / "config.json").read_text())
+    if path.is_dir():
+        path = path / "model.zip"
+    config_path = path.parent / "config.json"
+    if not path.is_file() or not config_path.is_file():
+        raise ValueError(f"invalid model {str(path)!r}: expected a model.zip with the config.json that training.train writes beside it")
+    config = json.loads(config_path.read_text())
     from stable_baselines3 import PPO, SAC
 
     cls = {"ppo": PPO, "sac": SAC}[config["algo"]]
     model = cls.load(path, device="cpu")
-    return Policy(config["name"], lambda obs: model.predict(obs, deterministic=True)[0], config["action"])
+    # Everything the model was trained with but the filter mode, which the evaluation varies.
+    kept = {k: v for k, v in config["env_kwargs"].items() if k not in ("filter", "action") and v is not None}
+    return Policy(config["name"], lambda obs: model.predict(obs, deterministic=True)[0], config["action"], kept)
 
 
 def make_policy(spec: str, seed: int = 0) -> Policy:

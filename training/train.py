@@ -35,7 +35,9 @@ ALGOS = {"ppo": PPO, "sac": SAC}
 # Sized for 2 CPU cores and about a minute per 100k steps.
 HYPERPARAMS = {
     "ppo": {"n_steps": 128, "batch_size": 512, "n_epochs": 10, "learning_rate": 3e-4, "gamma": 0.99, "ent_coef": 0.0},
-    "sac": {"batch_size": 256, "learning_starts": 1000, "buffer_size": 100_000, "train_freq": 1, "gradient_steps": 1},
+    # The rewards are about 0.1 per step: an entropy weight starting at SB3's 1.0 drowns them for
+    # the first tens of thousands of steps (measured: near-random after 20k); start at 0.05.
+    "sac": {"batch_size": 256, "learning_starts": 1000, "buffer_size": 100_000, "train_freq": 1, "gradient_steps": 1, "ent_coef": "auto_0.05"},
 }
 
 
@@ -127,7 +129,10 @@ def train(
     tb = str(out / "tb") if _installed("tensorboard") else None
     if tb is None:
         print("TensorBoard logging disabled: pip install tensorboard")
-    hyper = HYPERPARAMS[algo]
+    hyper = dict(HYPERPARAMS[algo])
+    if algo == "ppo":
+        # A minibatch no larger than one rollout (n_steps x n_envs), or SB3 truncates it with a warning.
+        hyper["batch_size"] = min(hyper["batch_size"], hyper["n_steps"] * n_envs)
     model = ALGOS[algo]("MlpPolicy", venv, seed=seed, device="cpu", tensorboard_log=tb, verbose=verbose, **hyper)
     if tb is None:
         # Without TensorBoard, SB3 would create an empty log folder in the system temp dir per run.
@@ -162,6 +167,14 @@ def train(
     return {"model": str(model_path), "config": str(config_path), "tb": tb, "name": config["name"], **timings}
 
 
+def positive_int(text: str) -> int:
+    """An argparse type: an int >= 1."""
+    n = int(text)
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected an int >= 1, got {n}")
+    return n
+
+
 def format_timings(t: dict) -> str:
     """'wall 61.2 s = env 9.8 s (16%) + learning 51.4 s (84%), 1634 steps/s'."""
     return (
@@ -176,16 +189,17 @@ def main(argv=None) -> int:
     p.add_argument("--filter", default="adaptive", choices=FILTERS)
     p.add_argument("--alpha", type=float, default=None, help="nominal alpha_bar (default: the scenario's)")
     p.add_argument("--action", default="accel", choices=["accel", "accel_alpha"])
-    p.add_argument("--timesteps", type=int, default=100_000)
-    p.add_argument("--n-envs", type=int, default=16)
+    p.add_argument("--timesteps", type=positive_int, default=100_000)
+    p.add_argument("--n-envs", type=positive_int, default=16)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--threads", type=int, default=2, help="torch CPU threads")
+    p.add_argument("--threads", type=positive_int, default=2, help="torch CPU threads")
     p.add_argument("--no-progress", action="store_true", help="disable the progress bar")
+    p.add_argument("--verbose", type=int, default=0, choices=[0, 1, 2], help="SB3's verbosity")
     p.add_argument("--out", default="runs/train")
     args = p.parse_args(argv)
     result = train(
         args.algo, args.filter, args.alpha, args.action, args.timesteps, args.n_envs, args.seed, args.out,
-        progress_bar=not args.no_progress, threads=args.threads,
+        progress_bar=not args.no_progress, threads=args.threads, verbose=args.verbose,
     )
     print(f"saved {result['model']} and {result['config']}" + (f"; TensorBoard: tensorboard --logdir {result['tb']}" if result["tb"] else ""))
     print(format_timings(result))
