@@ -34,7 +34,10 @@ _DOC = """
     upper level of the paper's bi-level problem (the driving style). The range is kept small on
     purpose: a random policy choosing alpha_bar in [0, 10] collides in about 14 % of episodes even
     with the adaptive filter (alpha*dt near 1 loosens the discrete-time guarantee), in [0, 1] in
-    none of 2000. Finite values outside [-1, 1]
+    none of the 2000 episodes of seeds 0 + i. The filter is not collision-free on every start,
+    though: over 20,000 episodes (seeds 0, 10000 and 50000 + i) 6 to 9 collide (0.03-0.045 %),
+    whatever the policy, in squeezes between a ramp vehicle from behind and a slower lead vehicle
+    (see the README). Finite values outside [-1, 1]
     are clipped; NaN or inf raise `ValueError` and leave the env unchanged.
 
     ## Observation Space
