@@ -7,6 +7,7 @@ mapped linearly to the nominal acceleration u_bar in [U_MIN, U_MAX].
 
 from __future__ import annotations
 
+import functools
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -162,6 +163,12 @@ def load_model(path: str | Path) -> Policy:
     return Policy(config["name"], lambda obs: model.predict(obs, deterministic=True)[0], config["action"], kept)
 
 
+@functools.lru_cache(maxsize=None)
+def _load_model_once(path: str) -> Policy:
+    # A model acts deterministically, so the cells of one evaluation can share one load.
+    return load_model(path)
+
+
 def make_policy(spec: str, seed: int = 0) -> Policy:
     """A baseline by name (random, constant, gap) or a trained model by path."""
     if spec == "random":
@@ -171,5 +178,5 @@ def make_policy(spec: str, seed: int = 0) -> Policy:
     if spec == "gap":
         return gap_policy()
     if Path(spec).exists():
-        return load_model(spec)
+        return _load_model_once(str(Path(spec).resolve()))
     raise ValueError(f"invalid policy {spec!r} (expected one of {BASELINES} or a path to a model.zip)")
