@@ -2,8 +2,8 @@
 
 use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion};
 use safemerge_core::{
-    Agent, Autoreset, BatchEnv, EnvConfig, FilterConfig, FilterInput, MergeEnv, SafetyFilter,
-    Scenario, Vec2,
+    Agent, Autoreset, BatchEnv, EnvConfig, FilterConfig, FilterInput, FilterStep, MergeEnv,
+    SafetyFilter, Scenario, Vec2,
 };
 
 /// M other vehicles spread around the ego, some ahead, some behind, on the ramp and the main road.
@@ -21,6 +21,17 @@ fn others(m: usize) -> Vec<Agent> {
         .collect()
 }
 
+/// One 1-D filter call along +x with ū = 1, the unit every filter bench times.
+fn filter_once(flt: &mut SafetyFilter, ego: &Agent, others: &[Agent]) -> FilterStep {
+    flt.filter(black_box(&FilterInput {
+        ego,
+        dir: Vec2::x(),
+        others,
+        u_nominal: 1.0,
+        alpha_nominal: None,
+    }))
+}
+
 fn filter_1d(c: &mut Criterion) {
     let mut g = c.benchmark_group("filter_1d_adaptive");
     let ego = Agent::new(Vec2::new(0.0, 0.0), Vec2::new(20.0, 0.0));
@@ -28,15 +39,7 @@ fn filter_1d(c: &mut Criterion) {
         let os = others(m);
         let mut flt = SafetyFilter::new(FilterConfig::default()).unwrap();
         g.bench_with_input(BenchmarkId::from_parameter(m), &m, |b, _| {
-            b.iter(|| {
-                flt.filter(black_box(&FilterInput {
-                    ego: &ego,
-                    dir: Vec2::x(),
-                    others: &os,
-                    u_nominal: 1.0,
-                    alpha_nominal: None,
-                }))
-            })
+            b.iter(|| filter_once(&mut flt, &ego, &os))
         });
     }
     g.finish();
@@ -57,15 +60,7 @@ fn filter_least_violation(c: &mut Criterion) {
     })
     .unwrap();
     c.bench_function("filter_1d_least_violation/3", |b| {
-        b.iter(|| {
-            flt.filter(black_box(&FilterInput {
-                ego: &ego,
-                dir: Vec2::x(),
-                others: &os,
-                u_nominal: 1.0,
-                alpha_nominal: None,
-            }))
-        })
+        b.iter(|| filter_once(&mut flt, &ego, &os))
     });
 }
 

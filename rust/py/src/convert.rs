@@ -15,16 +15,20 @@ fn repr(obj: &Bound<'_, PyAny>) -> String {
         .unwrap_or_else(|_| "<unrepresentable>".into())
 }
 
-/// Any array-like of numbers as (values, shape).
-fn array(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<(Vec<f64>, Vec<usize>)> {
+/// Any array-like of numbers as (values in row-major order, shape), finite or not.
+fn numbers(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<(Vec<f64>, Vec<usize>)> {
     let a: PyArrayLikeDyn<'_, f64, AllowTypeChange> = obj.extract().map_err(|_| {
         PyValueError::new_err(format!(
             "invalid value for `{name}`: {} (expected an array of numbers)",
             repr(obj)
         ))
     })?;
-    let shape = a.shape().to_vec();
-    let values: Vec<f64> = a.as_array().iter().copied().collect();
+    Ok((a.as_array().iter().copied().collect(), a.shape().to_vec()))
+}
+
+/// Any array-like of finite numbers as (values, shape).
+fn array(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<(Vec<f64>, Vec<usize>)> {
+    let (values, shape) = numbers(name, obj)?;
     if let Some(i) = values.iter().position(|x| !x.is_finite()) {
         return Err(PyValueError::new_err(format!(
             "invalid value for `{name}`: element {i} is {} (expected finite numbers)",
@@ -50,51 +54,42 @@ pub fn vec2(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<Vec2> {
 
 /// A seed: an int in [0, 2⁶⁴) (a bool is not a seed).
 pub fn seed_value(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<u64> {
-    let not_bool = if obj.is_instance_of::<PyBool>() {
+    let seed = if obj.is_instance_of::<PyBool>() {
         None
     } else {
-        Some(obj)
+        obj.extract::<u64>().ok()
     };
-    not_bool
-        .and_then(|o| o.extract::<u64>().ok())
-        .ok_or_else(|| {
-            PyValueError::new_err(format!(
-                "invalid value for `{name}`: {} (expected an int in [0, 2**64))",
-                repr(obj)
-            ))
-        })
+    seed.ok_or_else(|| {
+        PyValueError::new_err(format!(
+            "invalid value for `{name}`: {} (expected an int in [0, 2**64))",
+            repr(obj)
+        ))
+    })
 }
 
 /// The actions of a batch of `n` envs, each of dimension `d`: shape (n, d), or (n,) when d = 1.
 /// Finiteness is the core's check (it names the env and the component).
 pub fn batch_actions(name: &str, obj: &Bound<'_, PyAny>, n: usize, d: usize) -> PyResult<Vec<f64>> {
-    let a: PyArrayLikeDyn<'_, f64, AllowTypeChange> = obj.extract().map_err(|_| {
-        PyValueError::new_err(format!(
-            "invalid value for `{name}`: {} (expected an array of numbers)",
-            repr(obj)
-        ))
-    })?;
-    let shape = a.shape();
+    let (values, shape) = numbers(name, obj)?;
     if shape != [n, d] && !(d == 1 && shape == [n]) {
         let expected = if d == 1 {
             format!("({n}, 1) or ({n},)")
         } else {
             format!("({n}, {d})")
         };
-        return Err(shape_err(name, shape, &expected));
+        return Err(shape_err(name, &shape, &expected));
     }
-    Ok(a.as_array().iter().copied().collect())
+    Ok(values)
 }
 
-/// A flat vector of any length (actions).
+/// A flat vector of any length (actions; finiteness is the core's check).
 pub fn flat(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
-    let a: PyArrayLikeDyn<'_, f64, AllowTypeChange> = obj.extract().map_err(|_| {
-        PyValueError::new_err(format!(
-            "invalid value for `{name}`: {} (expected an array of numbers)",
-            repr(obj)
-        ))
-    })?;
-    Ok(a.as_array().iter().copied().collect())
+    Ok(numbers(name, obj)?.0)
+}
+
+/// Any serde-serializable core value (configurations, scenarios) as Python dicts and lists.
+pub fn to_py<'py, T: serde::Serialize>(py: Python<'py>, value: &T) -> PyResult<Bound<'py, PyAny>> {
+    pythonize::pythonize(py, value).map_err(|e| PyValueError::new_err(e.to_string()))
 }
 
 fn cov_of(name: &str, v: &[f64]) -> PyResult<Mat2> {

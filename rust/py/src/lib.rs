@@ -238,8 +238,7 @@ impl PySafetyFilter {
 
     /// The configuration as a dict.
     fn config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        pythonize::pythonize(py, self.inner.config())
-            .map_err(|e| PyValueError::new_err(e.to_string()))
+        to_py(py, self.inner.config())
     }
 
     #[getter]
@@ -658,8 +657,7 @@ impl PyMergeEnv {
     }
     /// The filter settings in force, as a dict.
     fn filter_config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        pythonize::pythonize(py, self.inner.sim().filter().config())
-            .map_err(|e| PyValueError::new_err(e.to_string()))
+        to_py(py, self.inner.sim().filter().config())
     }
 }
 
@@ -778,8 +776,7 @@ impl PyBatchEnv {
 
     /// The filter settings in force (the same for every env), as a dict.
     fn filter_config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        pythonize::pythonize(py, self.env(0)?.sim().filter().config())
-            .map_err(|e| PyValueError::new_err(e.to_string()))
+        to_py(py, self.env(0)?.sim().filter().config())
     }
 
     /// Resets env i with `seeds[i]` (None: its stream continues), only where `mask` is true.
@@ -871,7 +868,7 @@ fn load_scenario<'py>(
     scenario: &Bound<'py, PyAny>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let s = scenario_from_py(scenario)?;
-    pythonize::pythonize(py, &s).map_err(|e| PyValueError::new_err(e.to_string()))
+    to_py(py, &s)
 }
 
 #[pymodule]
