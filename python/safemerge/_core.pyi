@@ -11,6 +11,38 @@ Scenario = Union[str, "os.PathLike[str]", dict]
 
 __version__: str
 
+# Names and layouts defined once in the Rust core.
+FILTER_MODES: tuple[str, ...]
+"""The filter modes, core order: ("none", "fixed", "paper", "adaptive")."""
+CHANCE_MODES: tuple[str, ...]
+"""The chance-constraint forms: ("exact", "paper")."""
+INFEASIBLE_MODES: tuple[str, ...]
+"""What the filter applies when its constraint set is empty (`SafetyFilter(infeasible=...)`,
+the scenario's `filter.infeasible`): ("least_violation", "nominal"); "nominal" is ū clipped to the
+bounds, a traditional CBF-QP that fails and hands ū through."""
+ACTION_MODES: tuple[str, ...]
+"""The env's action layouts: ("accel", "accel_alpha")."""
+AUTORESET_MODES: tuple[str, ...]
+"""`BatchEnv`'s autoreset modes: ("next_step", "same_step")."""
+INFO_KEYS: tuple[str, ...]
+"""The keys of an env's `info` dict, in order (the vector env's info adds a "_" + key mask each)."""
+FILTER_KEYWORDS: tuple[str, ...]
+"""The `gymnasium.make` keywords that set the filter: ("filter", "alpha", "eta", "r_safe", "chance")."""
+ENV_KEYWORDS: tuple[str, ...]
+"""The `gymnasium.make` keywords that set the env: ("action", "alpha_range", "k_nearest", "reward")."""
+OBS_EGO_FIELDS: tuple[tuple[str, str, str], ...]
+"""The ego's observation elements, indices 0..3: (name, description, scale)."""
+OBS_VEHICLE_FIELDS: tuple[tuple[str, str, str], ...]
+"""The elements of the k-th nearest other vehicle, indices 4 + 5k + 0..4: (name, description, scale)."""
+POS_SCALE: float
+"""Observation scale of positions (m)."""
+VEL_SCALE: float
+"""Observation scale of velocities (m/s)."""
+LAT_SCALE: float
+"""Observation scale of the ego's lateral offset (m)."""
+MAX_K_NEAREST: int
+"""The largest `k_nearest`."""
+
 class FilterResult:
     u: Union[float, npt.NDArray[np.float64]]
     alpha: float
@@ -41,6 +73,7 @@ class SafetyFilter:
         chance: str = "exact",
         v_min: float = 0.0,
         v_max: float = 40.0,
+        infeasible: str = "least_violation",
     ) -> None: ...
     def filter(
         self,
@@ -134,6 +167,11 @@ class BatchEnv:
     ]: ...
 
 def scenario_names() -> list[str]: ...
+def configs_from_keywords(keywords: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The `gymnasium.make` keywords (FILTER_KEYWORDS + ENV_KEYWORDS; None keeps a default) as the
+    (filter, env) dicts that MergeEnv and BatchEnv take. `filter` absent: "adaptive". Errors name
+    the keyword (ValueError); an unknown keyword raises too."""
+    ...
 def load_scenario(scenario: Scenario) -> dict[str, Any]: ...
 
 # Experiments (docs/experiments.md)

@@ -22,7 +22,7 @@ fn main() {
         let a = [((k * 7) % 11) as f64 / 5.0 - 1.0];
         let tr = env.step_unchecked(&a, &mut obs);
         acc += tr.reward;
-        infeasible += usize::from(!tr.info.feasible);
+        infeasible += usize::from(!tr.info.filter.feasible);
         if tr.terminated || tr.truncated {
             env.reset(None, &mut obs);
         }

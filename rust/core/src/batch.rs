@@ -8,13 +8,14 @@ use crate::error::{Error, Result};
 use crate::filter::FilterConfig;
 use crate::scenario::Scenario;
 
-/// When a finished sub-env starts its next episode (Gymnasium's `AutoresetMode`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Autoreset {
-    /// Gymnasium's default: the step after the last one resets (action ignored, reward 0).
-    NextStep,
-    /// SB3's convention: reset within the same step; the last observation goes to `final_obs`.
-    SameStep,
+crate::names::named_enum! {
+    /// When a finished sub-env starts its next episode (Gymnasium's `AutoresetMode`).
+    pub enum Autoreset: "autoreset" {
+        /// Gymnasium's default: the step after the last one resets (action ignored, reward 0).
+        NextStep = "next_step",
+        /// SB3's convention: reset within the same step; the last observation goes to `final_obs`.
+        SameStep = "same_step",
+    }
 }
 
 /// Caller-owned output buffers of one batch step (row i belongs to env i).

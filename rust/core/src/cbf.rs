@@ -8,20 +8,20 @@
 //! the paper prints k = 1.
 
 use nalgebra::{Matrix2, Vector2};
-use serde::{Deserialize, Serialize};
 
 pub type Vec2 = Vector2<f64>;
 pub type Mat2 = Matrix2<f64>;
 
-/// Which factor multiplies the chance term z·√(ΔxᵀSΔx).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "lowercase")]
-pub enum ChanceMode {
-    /// k = 2: the condition holds with probability η (default).
-    #[default]
-    Exact,
-    /// k = 1, as printed in the paper: holds only with probability Φ(z/2).
-    Paper,
+crate::names::named_enum! {
+    /// Which factor multiplies the chance term z·√(ΔxᵀSΔx).
+    #[derive(Default)]
+    pub enum ChanceMode: "chance" {
+        /// k = 2: the condition holds with probability η (default).
+        #[default]
+        Exact = "exact",
+        /// k = 1, as printed in the paper: holds only with probability Φ(z/2).
+        Paper = "paper",
+    }
 }
 
 impl ChanceMode {
@@ -29,23 +29,6 @@ impl ChanceMode {
         match self {
             ChanceMode::Exact => 2.0,
             ChanceMode::Paper => 1.0,
-        }
-    }
-    pub fn parse(s: &str) -> crate::Result<Self> {
-        match s {
-            "exact" => Ok(ChanceMode::Exact),
-            "paper" => Ok(ChanceMode::Paper),
-            _ => Err(crate::Error::param(
-                "chance",
-                format!("{s:?}"),
-                "\"exact\" or \"paper\"",
-            )),
-        }
-    }
-    pub fn name(self) -> &'static str {
-        match self {
-            ChanceMode::Exact => "exact",
-            ChanceMode::Paper => "paper",
         }
     }
 }

@@ -6,32 +6,24 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{check_finite, Error, Result};
 use crate::filter::FilterConfig;
+use crate::filter::FilterStep;
+use crate::names::{Fields, Value};
 use crate::scenario::Scenario;
 use crate::sim::{Simulator, StepRecord};
 
-/// What the action vector holds.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum ActionMode {
-    /// One component in [-1, 1] mapped linearly to [U_min, U_max].
-    #[default]
-    Accel,
-    /// Two components: the acceleration as above and ᾱ mapped linearly to `alpha_range`.
-    AccelAlpha,
+crate::names::named_enum! {
+    /// What the action vector holds.
+    #[derive(Default)]
+    pub enum ActionMode: "action" {
+        /// One component in [-1, 1] mapped linearly to [U_min, U_max].
+        #[default]
+        Accel = "accel",
+        /// Two components: the acceleration as above and ᾱ mapped linearly to `alpha_range`.
+        AccelAlpha = "accel_alpha",
+    }
 }
 
 impl ActionMode {
-    pub fn parse(s: &str) -> Result<Self> {
-        match s {
-            "accel" => Ok(ActionMode::Accel),
-            "accel_alpha" => Ok(ActionMode::AccelAlpha),
-            _ => Err(Error::param(
-                "action",
-                format!("{s:?}"),
-                "\"accel\" or \"accel_alpha\"",
-            )),
-        }
-    }
     pub fn dim(self) -> usize {
         match self {
             ActionMode::Accel => 1,
@@ -101,11 +93,66 @@ impl Default for EnvConfig {
     }
 }
 
-/// Normalization scales of the observation.
+/// Normalization scales of the observation: positions (m), velocities (m/s), the lateral offset (m).
 pub const POS_SCALE: f64 = 150.0;
 pub const VEL_SCALE: f64 = 30.0;
+pub const LAT_SCALE: f64 = 4.0;
+/// Observation elements of the ego, and of each of the k nearest other vehicles.
 pub const EGO_OBS: usize = 4;
 pub const PER_VEHICLE_OBS: usize = 5;
+/// The largest `k_nearest`.
+pub const MAX_K_NEAREST: usize = 16;
+
+/// One element of the observation: a short name, what it is, and how it is scaled (every
+/// element is clipped to [-1, 1] after scaling). The env docstring's table is generated from these.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ObsField {
+    pub name: &'static str,
+    pub description: &'static str,
+    pub scale: &'static str,
+}
+
+const fn obs(name: &'static str, description: &'static str, scale: &'static str) -> ObsField {
+    ObsField {
+        name,
+        description,
+        scale,
+    }
+}
+
+/// The ego's elements, indices 0..EGO_OBS (the scales' numbers are the constants above; a test
+/// keeps them equal).
+pub const OBS_EGO_FIELDS: [ObsField; EGO_OBS] = [
+    obs("v", "ego speed", "/ v_max (40)"),
+    obs(
+        "s",
+        "ego path coordinate s (0 at the merge point; the merge zone ends at 120 m)",
+        "/ 150 m",
+    ),
+    obs(
+        "u_prev",
+        "previous applied acceleration u",
+        "/ max(|U_min|, U_max)",
+    ),
+    obs("d", "ego lateral offset d", "/ 4 m"),
+];
+
+/// The elements of the k-th nearest other vehicle, indices EGO_OBS + PER_VEHICLE_OBS·k + 0..5.
+pub const OBS_VEHICLE_FIELDS: [ObsField; PER_VEHICLE_OBS] = [
+    obs(
+        "dx",
+        "x of the k-th nearest other vehicle relative to the ego",
+        "/ 150 m",
+    ),
+    obs("dy", "y of it relative to the ego", "/ 150 m"),
+    obs("dvx", "its x velocity relative to the ego", "/ 30 m/s"),
+    obs("dvy", "its y velocity relative to the ego", "/ 30 m/s"),
+    obs(
+        "present",
+        "presence flag (1 if the slot holds a vehicle, else 0; the slot is then all 0)",
+        "",
+    ),
+];
 
 impl EnvConfig {
     pub fn validate(&self) -> Result<()> {
@@ -117,11 +164,11 @@ impl EnvConfig {
                 "0 <= lo < hi, finite",
             ));
         }
-        if self.k_nearest == 0 || self.k_nearest > 16 {
+        if self.k_nearest == 0 || self.k_nearest > MAX_K_NEAREST {
             return Err(Error::param(
                 "k_nearest",
                 self.k_nearest,
-                "1 <= k_nearest <= 16",
+                format!("1 <= k_nearest <= {MAX_K_NEAREST}"),
             ));
         }
         let r = &self.reward;
@@ -151,21 +198,28 @@ impl EnvConfig {
     }
 }
 
-/// Per-step information, the Gymnasium `info` dict.
+/// Per-step information, the Gymnasium `info` dict (its keys: [`Fields::names`]).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct StepInfo {
     pub u_nominal: f64,
-    pub u_safe: f64,
-    pub alpha: f64,
-    pub alpha_min: f64,
-    pub filter_active: bool,
-    pub feasible: bool,
-    pub alpha_dt_exceeds: bool,
+    /// The filter's decision (its info keys: [`FilterStep::visit_fields`]).
+    pub filter: FilterStep,
     pub min_distance: f64,
     /// 1.0 when a distance is below R_safe (the safety-gymnasium cost convention).
     pub cost: f64,
     pub collision: bool,
     pub success: bool,
+}
+
+impl Fields for StepInfo {
+    fn visit(&self, f: &mut impl FnMut(&'static str, Value)) {
+        f("u_nominal", self.u_nominal.into());
+        self.filter.visit_fields(&mut |_, key, v| f(key, v));
+        f("min_distance", self.min_distance.into());
+        f("cost", self.cost.into());
+        f("collision", self.collision.into());
+        f("success", self.success.into());
+    }
 }
 
 /// The outcome of one env step.
@@ -328,7 +382,7 @@ impl MergeEnv {
         obs[0] = c(ego.v / f.v_max.max(1.0));
         obs[1] = c(ego.s / POS_SCALE);
         obs[2] = c(self.prev_u / u_scale);
-        obs[3] = c(ego.d / 4.0);
+        obs[3] = c(ego.d / LAT_SCALE);
         let pe = ego.position(road);
         let ve = ego.tangent(road) * ego.v;
         self.order.clear();
@@ -362,15 +416,55 @@ impl MergeEnv {
 fn info_of(rec: &StepRecord, success: bool) -> StepInfo {
     StepInfo {
         u_nominal: rec.u_nominal,
-        u_safe: rec.filter.u,
-        alpha: rec.filter.alpha,
-        alpha_min: rec.filter.alpha_min,
-        filter_active: rec.filter.active,
-        feasible: rec.filter.feasible,
-        alpha_dt_exceeds: rec.filter.alpha_dt_exceeds,
+        filter: rec.filter,
         min_distance: rec.min_distance,
         cost: if rec.violation { 1.0 } else { 0.0 },
         collision: rec.collision,
         success,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn info_keys_in_order() {
+        assert_eq!(
+            StepInfo::names(),
+            [
+                "u_nominal",
+                "u_safe",
+                "alpha",
+                "alpha_min",
+                "filter_active",
+                "feasible",
+                "alpha_dt_exceeds",
+                "min_distance",
+                "cost",
+                "collision",
+                "success"
+            ]
+        );
+    }
+
+    #[test]
+    fn observation_scales_are_the_constants() {
+        assert_eq!(OBS_EGO_FIELDS[1].scale, format!("/ {POS_SCALE} m"));
+        assert_eq!(OBS_EGO_FIELDS[3].scale, format!("/ {LAT_SCALE} m"));
+        assert_eq!(
+            OBS_EGO_FIELDS[0].scale,
+            format!("/ v_max ({})", crate::FilterConfig::default().v_max)
+        );
+        for f in &OBS_VEHICLE_FIELDS[..2] {
+            assert_eq!(f.scale, format!("/ {POS_SCALE} m"));
+        }
+        for f in &OBS_VEHICLE_FIELDS[2..4] {
+            assert_eq!(f.scale, format!("/ {VEL_SCALE} m/s"));
+        }
+        let merge_end = crate::scenario::RoadConfig::default().merge_end;
+        assert!(OBS_EGO_FIELDS[1]
+            .description
+            .contains(&format!("ends at {merge_end} m")));
     }
 }

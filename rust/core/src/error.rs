@@ -17,8 +17,9 @@ pub enum Error {
         got: String,
         expected: String,
     },
-    /// A scenario could not be parsed or names an unknown scenario.
-    Scenario(String),
+    /// A configuration (TOML, a dict) could not be read: `field` is the path of the bad field
+    /// (e.g. `road.ramp_angle_deg`), `message` what was wrong with it.
+    Parse { field: String, message: String },
     /// The operation needs a state that is not there (e.g. `step` before `reset`).
     State(String),
 }
@@ -71,7 +72,9 @@ impl fmt::Display for Error {
                     "wrong shape for `{field}`: got {got}, expected {expected}"
                 )
             }
-            Error::Scenario(msg) => write!(f, "scenario error: {msg}"),
+            Error::Parse { field, message } => {
+                write!(f, "invalid value for `{field}`: {message}")
+            }
             Error::State(msg) => write!(f, "{msg}"),
         }
     }
@@ -80,6 +83,28 @@ impl fmt::Display for Error {
 impl std::error::Error for Error {}
 
 pub type Result<T> = std::result::Result<T, Error>;
+
+/// Deserializes a configuration; an error names the path of the bad field, under `name` (the
+/// path alone when `name` is empty, `name` alone when the error is at the top).
+pub fn deserialize<'de, T, D>(name: &str, de: D) -> Result<T>
+where
+    T: serde::Deserialize<'de>,
+    D: serde::Deserializer<'de>,
+    D::Error: fmt::Display,
+{
+    serde_path_to_error::deserialize(de).map_err(|e| {
+        let path = e.path().to_string();
+        let field = match (name.is_empty(), path == "." || path.is_empty()) {
+            (_, true) => name.to_string(),
+            (true, false) => path,
+            (false, false) => format!("{name}.{path}"),
+        };
+        Error::Parse {
+            field,
+            message: e.into_inner().to_string(),
+        }
+    })
+}
 
 /// Checks that `x` is finite; names the field otherwise.
 pub fn check_finite(field: &str, x: f64) -> Result<()> {

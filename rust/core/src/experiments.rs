@@ -20,6 +20,7 @@ use rayon::prelude::*;
 use crate::cbf::Agent;
 use crate::error::{Error, Result};
 use crate::filter::{FilterConfig, FilterInput, FilterMode, FilterStep, SafetyFilter};
+use crate::names::{Fields, Value};
 use crate::scenario::Scenario;
 use crate::sim::{Simulator, StepRecord};
 
@@ -261,6 +262,38 @@ impl TrialStats {
     }
 }
 
+/// A step index as an int: −1 for never.
+fn step_of(x: Option<u32>) -> i64 {
+    x.map_or(-1, i64::from)
+}
+
+impl Fields for TrialStats {
+    fn visit(&self, f: &mut impl FnMut(&'static str, Value)) {
+        f("alpha_nominal", self.alpha_nominal.into());
+        f("u_nominal", self.u_nominal.into());
+        f("ego_s0", self.ego_s0.into());
+        f("ego_v0", self.ego_v0.into());
+        f("d0", self.d0.into());
+        f("min_distance", self.min_distance.into());
+        f("max_alpha", self.max_alpha.into());
+        f("recoverable", self.recoverable.into());
+        f("success", self.success.into());
+        f("collision", self.collision().into());
+        f("violation", self.violation().into());
+        f("steps", self.steps.into());
+        f("collision_step", step_of(self.collision_step).into());
+        f("first_violation", step_of(self.first_violation).into());
+        f("first_infeasible", step_of(self.first_infeasible).into());
+        f("first_alpha_dt", step_of(self.first_alpha_dt).into());
+        f("violation_steps", self.violation_steps.into());
+        f("infeasible_steps", self.infeasible_steps.into());
+        f("alpha_dt_steps", self.alpha_dt_steps.into());
+        f("active_steps", self.active_steps.into());
+        f("ahead_of", self.ahead_of.into());
+        f("n_others", self.n_others.into());
+    }
+}
+
 /// Draws trial i's start, ᾱ and ū into `runner`.
 fn setup_trial(runner: &mut Runner, cfg: &ValidityConfig, seed: u64, i: u64) -> (f64, f64, bool) {
     let ts = trial_seed(seed, i);
@@ -405,6 +438,45 @@ pub struct ValiditySummary {
     pub ahead_of_all: usize,
     pub min_distance: f64,
     pub max_alpha: f64,
+}
+
+impl Fields for ValiditySummary {
+    fn visit(&self, f: &mut impl FnMut(&'static str, Value)) {
+        f("trials", self.trials.into());
+        f("unrecoverable_starts", self.unrecoverable_starts.into());
+        f("collisions", self.collisions.into());
+        f(
+            "collisions_while_feasible",
+            self.collisions_while_feasible.into(),
+        );
+        f(
+            "collisions_after_infeasible",
+            self.collisions_after_infeasible.into(),
+        );
+        f("violation_trials", self.violation_trials.into());
+        f(
+            "violations_while_feasible",
+            self.violations_while_feasible.into(),
+        );
+        f(
+            "violations_after_infeasible",
+            self.violations_after_infeasible.into(),
+        );
+        f(
+            "violations_while_feasible_after_alpha_dt",
+            self.violations_while_feasible_after_alpha_dt.into(),
+        );
+        f("violation_steps", self.violation_steps.into());
+        f("trials_with_infeasible", self.trials_with_infeasible.into());
+        f("infeasible_steps", self.infeasible_steps.into());
+        f("trials_with_alpha_dt", self.trials_with_alpha_dt.into());
+        f("alpha_dt_steps", self.alpha_dt_steps.into());
+        f("steps", self.steps.into());
+        f("successes", self.successes.into());
+        f("ahead_of_all", self.ahead_of_all.into());
+        f("min_distance", self.min_distance.into());
+        f("max_alpha", self.max_alpha.into());
+    }
 }
 
 pub fn summarize(stats: &[TrialStats]) -> ValiditySummary {

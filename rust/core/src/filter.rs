@@ -10,47 +10,33 @@ use statrs::distribution::{ContinuousCDF, Normal};
 
 use crate::cbf::{pair_term, Agent, ChanceMode, PairTerm, Vec2};
 use crate::error::{check_finite, Error, Result};
+use crate::names::{Fields, Value};
 use crate::qp::{self, QpOutcome, QpProblem};
 
-/// How α is chosen at each step.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "lowercase")]
-pub enum FilterMode {
-    None,
-    Fixed,
-    Paper,
-    #[default]
-    Adaptive,
+crate::names::named_enum! {
+    /// How α is chosen at each step.
+    #[derive(Default)]
+    pub enum FilterMode: "mode" {
+        None = "none",
+        Fixed = "fixed",
+        Paper = "paper",
+        #[default]
+        Adaptive = "adaptive",
+    }
 }
 
-impl FilterMode {
-    pub fn parse(s: &str) -> Result<Self> {
-        match s {
-            "none" => Ok(FilterMode::None),
-            "fixed" => Ok(FilterMode::Fixed),
-            "paper" => Ok(FilterMode::Paper),
-            "adaptive" => Ok(FilterMode::Adaptive),
-            _ => Err(Error::param(
-                "mode",
-                format!("{s:?}"),
-                "one of \"none\", \"fixed\", \"paper\", \"adaptive\"",
-            )),
-        }
+crate::names::named_enum! {
+    /// What the filter applies when the constraint set at its α is empty.
+    #[derive(Default)]
+    pub enum InfeasibleMode: "infeasible" {
+        /// The deterministic least-violation action (minimax of the normalized violations over
+        /// the bounds), the library's behaviour.
+        #[default]
+        LeastViolation = "least_violation",
+        /// ū clipped to the bounds: a traditional CBF-QP that fails and hands ū through (the
+        /// validity study's "nominal" comparison).
+        Nominal = "nominal",
     }
-    pub fn name(self) -> &'static str {
-        match self {
-            FilterMode::None => "none",
-            FilterMode::Fixed => "fixed",
-            FilterMode::Paper => "paper",
-            FilterMode::Adaptive => "adaptive",
-        }
-    }
-    pub const ALL: [FilterMode; 4] = [
-        FilterMode::None,
-        FilterMode::Fixed,
-        FilterMode::Paper,
-        FilterMode::Adaptive,
-    ];
 }
 
 /// The filter's parameters (SI units). Defaults are the paper's validity-test values.
@@ -73,6 +59,8 @@ pub struct FilterConfig {
     /// Speed limits kept over the step: v + a·Δt ∈ [v_min, v_max] (m/s).
     pub v_min: f64,
     pub v_max: f64,
+    /// What is applied when the constraint set at α is empty (`least_violation`, `nominal`).
+    pub infeasible: InfeasibleMode,
 }
 
 impl Default for FilterConfig {
@@ -88,6 +76,7 @@ impl Default for FilterConfig {
             chance: ChanceMode::Exact,
             v_min: 0.0,
             v_max: 40.0,
+            infeasible: InfeasibleMode::LeastViolation,
         }
     }
 }
@@ -157,15 +146,39 @@ pub struct FilterStep {
     pub alpha: f64,
     /// The exact smallest feasible α at this state (+∞ when none exists).
     pub alpha_min: f64,
-    /// The constraint set at `alpha` was non-empty (in `adaptive` mode also: α* < ∞).
-    pub feasible: bool,
     /// `u` differs from ū clipped to the effective bounds.
     pub active: bool,
+    /// The constraint set at `alpha` was non-empty (in `adaptive` mode also: α* < ∞).
+    pub feasible: bool,
     /// α·Δt > 1: the continuous-time condition no longer implies discrete-time safety.
     pub alpha_dt_exceeds: bool,
     /// The effective acceleration bounds (U_min/U_max and the speed limits over the step).
     pub lo: f64,
     pub hi: f64,
+}
+
+impl FilterStep {
+    /// The one field list of a step: `f(record key, info key, value)` per field, where the record
+    /// key names it in simulator step records and rollouts and the info key in an env's `info`
+    /// dict. A field added here reaches every such dict and column.
+    pub fn visit_fields(&self, f: &mut impl FnMut(&'static str, &'static str, Value)) {
+        f("u", "u_safe", self.u.into());
+        f("alpha", "alpha", self.alpha.into());
+        f("alpha_min", "alpha_min", self.alpha_min.into());
+        f("active", "filter_active", self.active.into());
+        f("feasible", "feasible", self.feasible.into());
+        f(
+            "alpha_dt_exceeds",
+            "alpha_dt_exceeds",
+            self.alpha_dt_exceeds.into(),
+        );
+    }
+}
+
+impl Fields for FilterStep {
+    fn visit(&self, f: &mut impl FnMut(&'static str, Value)) {
+        self.visit_fields(&mut |key, _, v| f(key, v));
+    }
 }
 
 /// The outcome of one planar filter call.
@@ -273,6 +286,8 @@ impl SafetyFilter {
             clipped
         } else if feasible {
             set.project(inp.u_nominal).clamp(lo, hi)
+        } else if self.cfg.infeasible == InfeasibleMode::Nominal {
+            clipped
         } else {
             qp::least_violation(&self.terms, alpha, self.cfg.dt, lo, hi, inp.u_nominal)
         };
@@ -375,7 +390,8 @@ impl SafetyFilter {
         // As in the 1-D filter: no α at all (some h ≤ 0) is infeasible in adaptive mode.
         let no_alpha = mode == FilterMode::Adaptive && !alpha_min.is_finite();
         let feasible = !no_alpha && feasible_at(alpha);
-        let u = if mode == FilterMode::None {
+        let nominal = !feasible && self.cfg.infeasible == InfeasibleMode::Nominal;
+        let u = if mode == FilterMode::None || nominal {
             clipped
         } else {
             // At α = α* the set can be a single point, where an interior-point solver may not
@@ -488,16 +504,28 @@ fn planar_least_violation(
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FilterOverrides {
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub r_safe: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub eta: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub dt: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub u_min: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub u_max: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub alpha: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub mode: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub chance: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub v_min: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub v_max: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub infeasible: Option<String>,
 }
 
 impl FilterOverrides {
@@ -522,6 +550,9 @@ impl FilterOverrides {
         }
         if let Some(k) = &self.chance {
             c.chance = ChanceMode::parse(k)?;
+        }
+        if let Some(k) = &self.infeasible {
+            c.infeasible = InfeasibleMode::parse(k)?;
         }
         c.validate()?;
         Ok(c)

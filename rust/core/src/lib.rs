@@ -5,13 +5,16 @@
 pub mod cbf;
 pub mod error;
 pub mod filter;
+pub mod names;
 pub mod qp;
 
 pub use cbf::{Agent, ChanceMode, Mat2, PairTerm, Vec2};
 pub use error::{Error, Result};
 pub use filter::{
-    FilterConfig, FilterInput, FilterMode, FilterOverrides, FilterStep, PlanarStep, SafetyFilter,
+    FilterConfig, FilterInput, FilterMode, FilterOverrides, FilterStep, InfeasibleMode, PlanarStep,
+    SafetyFilter,
 };
+pub use names::{Fields, Value};
 pub mod driver;
 pub mod road;
 pub mod scenario;
@@ -26,4 +29,5 @@ pub mod env;
 pub use batch::{Autoreset, BatchBuffers, BatchEnv, BatchOut};
 pub use env::{ActionMode, EnvConfig, MergeEnv, RewardConfig, StepInfo, Transition};
 pub mod experiments;
+pub mod keywords;
 pub mod render;

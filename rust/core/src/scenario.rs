@@ -226,9 +226,9 @@ impl Default for Scenario {
 }
 
 impl Scenario {
-    /// Parses TOML and validates it.
+    /// Parses TOML and validates it; an error names the field's path.
     pub fn from_toml(text: &str) -> Result<Self> {
-        let s: Scenario = toml::from_str(text).map_err(|e| Error::Scenario(e.to_string()))?;
+        let s: Scenario = crate::error::deserialize("scenario", toml::Deserializer::new(text))?;
         s.validate()?;
         Ok(s)
     }
@@ -248,8 +248,12 @@ impl Scenario {
         }
     }
 
-    pub fn to_toml(&self) -> String {
-        toml::to_string(self).unwrap_or_default()
+    /// The scenario as TOML text (every field, defaults included).
+    pub fn to_toml(&self) -> Result<String> {
+        toml::to_string(self).map_err(|e| Error::Parse {
+            field: "scenario".into(),
+            message: e.to_string(),
+        })
     }
 
     /// Checks every field; the error names the field and its value.

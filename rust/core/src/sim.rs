@@ -9,6 +9,7 @@ use crate::cbf::Agent;
 use crate::driver::DriverKind;
 use crate::error::{check_finite, Error, Result};
 use crate::filter::{FilterConfig, FilterInput, FilterStep, SafetyFilter};
+use crate::names::{Fields, Value};
 use crate::road::Road;
 use crate::scenario::{Scenario, VehicleConfig};
 use crate::vehicle::Vehicle;
@@ -35,6 +36,19 @@ pub struct StepRecord {
     pub violation: bool,
     pub ego_s: f64,
     pub ego_v: f64,
+}
+
+impl Fields for StepRecord {
+    fn visit(&self, f: &mut impl FnMut(&'static str, Value)) {
+        f("time", self.time.into());
+        f("u_nominal", self.u_nominal.into());
+        self.filter.visit(f);
+        f("min_distance", self.min_distance.into());
+        f("collision", self.collision.into());
+        f("violation", self.violation.into());
+        f("ego_s", self.ego_s.into());
+        f("ego_v", self.ego_v.into());
+    }
 }
 
 /// A seeded simulator. One RNG stream per simulator; `reset(Some(seed))` is reproducible bit for bit.

@@ -712,7 +712,7 @@ fn filter_output_finite_and_within_bounds() {
             alpha_nominal,
         };
         let alpha_bar = alpha_nominal.unwrap_or(base.alpha);
-        for mode in FilterMode::ALL {
+        for &mode in FilterMode::ALL {
             let mut fresh = filter_with(mode, base.alpha);
             let s = fresh.filter(&inp);
             let ctx = format!(

@@ -1,12 +1,12 @@
 //! Python → core conversions with errors that name the argument and its value.
 
-use numpy::{AllowTypeChange, PyArrayLikeDyn, PyUntypedArrayMethods};
+use numpy::{AllowTypeChange, PyArray1, PyArrayLikeDyn, PyUntypedArrayMethods};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyDict, PyString};
 use serde::de::DeserializeOwned;
 
-use core::{Mat2, Vec2};
+use core::{Fields, Mat2, Value, Vec2};
 use safemerge_core as core;
 
 fn repr(obj: &Bound<'_, PyAny>) -> String {
@@ -140,18 +140,88 @@ pub fn mats2(name: &str, obj: &Bound<'_, PyAny>, m: usize) -> PyResult<Vec<Mat2>
         .collect()
 }
 
-/// Deserializes a dict into a core config, reporting the path of a bad field.
+/// Deserializes a dict into a core config; an error names the path of the bad field under `name`.
 pub fn from_py<T: DeserializeOwned>(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<T> {
-    let mut de = pythonize::Depythonizer::from_object(obj);
-    serde_path_to_error::deserialize(&mut de).map_err(|e| {
-        let path = e.path().to_string();
-        let field = if path == "." || path.is_empty() {
-            name.to_string()
-        } else {
-            format!("{name}.{path}")
-        };
-        PyValueError::new_err(format!("invalid value for `{field}`: {}", e.inner()))
+    core::error::deserialize(name, &mut pythonize::Depythonizer::from_object(obj))
+        .map_err(super::py_err)
+}
+
+fn value<'py>(py: Python<'py>, v: Value) -> PyResult<Bound<'py, PyAny>> {
+    Ok(match v {
+        Value::F64(x) => x.into_pyobject(py)?.into_any(),
+        Value::Bool(x) => x.into_pyobject(py)?.to_owned().into_any(),
+        Value::Int(x) => x.into_pyobject(py)?.into_any(),
     })
+}
+
+/// A record as a dict of Python scalars, one entry per field.
+pub fn fields_dict<'py, T: Fields>(py: Python<'py>, record: &T) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    let mut result = Ok(());
+    record.visit(&mut |name, v| {
+        if result.is_ok() {
+            result = value(py, v).and_then(|x| d.set_item(name, x));
+        }
+    });
+    result.map(|_| d)
+}
+
+/// One column of [`columns`], typed by the field's first value.
+enum Column {
+    F64(Vec<f64>),
+    Bool(Vec<bool>),
+    Int(Vec<i64>),
+}
+
+impl Column {
+    /// Appends `v`; a field keeps its type, and were it not, the value is converted.
+    fn push(&mut self, v: Value) {
+        match self {
+            Column::F64(c) => c.push(v.as_f64()),
+            Column::Bool(c) => c.push(v.as_bool()),
+            Column::Int(c) => c.push(v.as_i64()),
+        }
+    }
+}
+
+/// The fields of `rows`, column by column: (name, values in row order).
+fn columns<T: Fields + Default>(rows: &[T]) -> Vec<(&'static str, Column)> {
+    let n = rows.len();
+    let mut cols = Vec::new();
+    T::default().visit(&mut |name, v| {
+        let col = match v {
+            Value::F64(_) => Column::F64(Vec::with_capacity(n)),
+            Value::Bool(_) => Column::Bool(Vec::with_capacity(n)),
+            Value::Int(_) => Column::Int(Vec::with_capacity(n)),
+        };
+        cols.push((name, col));
+    });
+    for r in rows {
+        let mut k = 0;
+        r.visit(&mut |_, v| {
+            if let Some((_, col)) = cols.get_mut(k) {
+                col.push(v);
+            }
+            k += 1;
+        });
+    }
+    cols
+}
+
+/// Records as a dict of (rows,) numpy arrays, one per field.
+pub fn columns_dict<'py, T: Fields + Default>(
+    py: Python<'py>,
+    rows: &[T],
+) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    for (name, col) in columns(rows) {
+        match col {
+            Column::F64(c) => d.set_item(name, PyArray1::from_vec(py, c))?,
+            Column::Bool(c) => d.set_item(name, PyArray1::from_vec(py, c))?,
+            Column::Int(c) => d.set_item(name, PyArray1::from_vec(py, c))?,
+        }
+    }
+    Ok(d)
 }
 
 /// A scenario from an embedded name, a path (str or os.PathLike) or a dict.

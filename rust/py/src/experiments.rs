@@ -8,10 +8,10 @@ use numpy::{PyArray1, PyArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use core::experiments::{self as ex, Fallback, TrialStats, ValidityConfig};
+use core::experiments::{self as ex, Fallback, ValidityConfig};
 use safemerge_core as core;
 
-use super::convert::scenario_from_py;
+use super::convert::{columns_dict, fields_dict, scenario_from_py};
 use super::py_err;
 
 fn validity_config(
@@ -30,68 +30,6 @@ fn validity_config(
     cfg.chunk = chunk;
     cfg.validate().map_err(py_err)?;
     Ok(cfg)
-}
-
-/// Step index of an event, −1 for never.
-fn step_of(x: Option<u32>) -> i64 {
-    x.map_or(-1, i64::from)
-}
-
-fn columns<'py>(py: Python<'py>, stats: &[TrialStats]) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
-    let f = |g: fn(&TrialStats) -> f64| PyArray1::from_iter(py, stats.iter().map(g));
-    let i = |g: fn(&TrialStats) -> i64| PyArray1::from_iter(py, stats.iter().map(g));
-    let b = |g: fn(&TrialStats) -> bool| PyArray1::from_iter(py, stats.iter().map(g));
-    d.set_item("alpha_nominal", f(|t| t.alpha_nominal))?;
-    d.set_item("u_nominal", f(|t| t.u_nominal))?;
-    d.set_item("ego_s0", f(|t| t.ego_s0))?;
-    d.set_item("ego_v0", f(|t| t.ego_v0))?;
-    d.set_item("d0", f(|t| t.d0))?;
-    d.set_item("min_distance", f(|t| t.min_distance))?;
-    d.set_item("max_alpha", f(|t| t.max_alpha))?;
-    d.set_item("recoverable", b(|t| t.recoverable))?;
-    d.set_item("success", b(|t| t.success))?;
-    d.set_item("collision", b(|t| t.collision()))?;
-    d.set_item("violation", b(|t| t.violation()))?;
-    d.set_item("steps", i(|t| t.steps.into()))?;
-    d.set_item("collision_step", i(|t| step_of(t.collision_step)))?;
-    d.set_item("first_violation", i(|t| step_of(t.first_violation)))?;
-    d.set_item("first_infeasible", i(|t| step_of(t.first_infeasible)))?;
-    d.set_item("first_alpha_dt", i(|t| step_of(t.first_alpha_dt)))?;
-    d.set_item("violation_steps", i(|t| t.violation_steps.into()))?;
-    d.set_item("infeasible_steps", i(|t| t.infeasible_steps.into()))?;
-    d.set_item("alpha_dt_steps", i(|t| t.alpha_dt_steps.into()))?;
-    d.set_item("active_steps", i(|t| t.active_steps.into()))?;
-    d.set_item("ahead_of", i(|t| t.ahead_of.into()))?;
-    d.set_item("n_others", i(|t| t.n_others.into()))?;
-    Ok(d)
-}
-
-fn summary_dict<'py>(py: Python<'py>, s: &ex::ValiditySummary) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
-    d.set_item("trials", s.trials)?;
-    d.set_item("unrecoverable_starts", s.unrecoverable_starts)?;
-    d.set_item("collisions", s.collisions)?;
-    d.set_item("collisions_while_feasible", s.collisions_while_feasible)?;
-    d.set_item("collisions_after_infeasible", s.collisions_after_infeasible)?;
-    d.set_item("violation_trials", s.violation_trials)?;
-    d.set_item("violations_while_feasible", s.violations_while_feasible)?;
-    d.set_item("violations_after_infeasible", s.violations_after_infeasible)?;
-    d.set_item(
-        "violations_while_feasible_after_alpha_dt",
-        s.violations_while_feasible_after_alpha_dt,
-    )?;
-    d.set_item("violation_steps", s.violation_steps)?;
-    d.set_item("trials_with_infeasible", s.trials_with_infeasible)?;
-    d.set_item("infeasible_steps", s.infeasible_steps)?;
-    d.set_item("trials_with_alpha_dt", s.trials_with_alpha_dt)?;
-    d.set_item("alpha_dt_steps", s.alpha_dt_steps)?;
-    d.set_item("steps", s.steps)?;
-    d.set_item("successes", s.successes)?;
-    d.set_item("ahead_of_all", s.ahead_of_all)?;
-    d.set_item("min_distance", s.min_distance)?;
-    d.set_item("max_alpha", s.max_alpha)?;
-    Ok(d)
 }
 
 /// The validity study (see `safemerge_core::experiments`). Runs on a worker thread with the GIL
@@ -164,8 +102,8 @@ fn validity_study<'py>(
         }
     };
     let out = PyDict::new(py);
-    out.set_item("summary", summary_dict(py, &ex::summarize(&stats))?)?;
-    out.set_item("columns", columns(py, &stats)?)?;
+    out.set_item("summary", fields_dict(py, &ex::summarize(&stats))?)?;
+    out.set_item("columns", columns_dict(py, &stats)?)?;
     Ok(out)
 }
 
@@ -202,18 +140,6 @@ fn trace_dict<'py>(py: Python<'py>, tr: &ex::Trace) -> PyResult<Bound<'py, PyDic
     Ok(d)
 }
 
-fn stats_dict<'py>(py: Python<'py>, t: &TrialStats) -> PyResult<Bound<'py, PyDict>> {
-    let cols = columns(py, std::slice::from_ref(t))?;
-    let d = PyDict::new(py);
-    for (k, v) in cols.iter() {
-        d.set_item(
-            k,
-            v.call_method1("__getitem__", (0,))?.call_method0("item")?,
-        )?;
-    }
-    Ok(d)
-}
-
 /// Replays trial `index` of a validity study: {"stats": dict, "trace": dict of arrays}.
 #[pyfunction]
 #[pyo3(signature = (scenario, index, seed=0, alpha_range=(0.1, 1.0), u_nominal_range=None, fallback="least_violation"))]
@@ -231,7 +157,7 @@ fn validity_trial_trace<'py>(
         .allow_threads(|| ex::validity_trace(&cfg, seed, index))
         .map_err(py_err)?;
     let d = PyDict::new(py);
-    d.set_item("stats", stats_dict(py, &stats)?)?;
+    d.set_item("stats", fields_dict(py, &stats)?)?;
     d.set_item("trace", trace_dict(py, &tr)?)?;
     Ok(d)
 }

@@ -3,7 +3,7 @@
 use numpy::{PyArray1, PyArray2, PyArrayMethods};
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyString};
+use pyo3::types::{PyDict, PyString, PyTuple};
 
 use core::{Agent, Mat2, Vec2};
 use safemerge_core as core;
@@ -95,7 +95,7 @@ impl FilterResult {
 #[pymethods]
 impl PySafetyFilter {
     #[new]
-    #[pyo3(signature = (r_safe=8.0, eta=0.99, dt=0.1, u_min=-5.0, u_max=3.0, alpha=1.0, mode="adaptive", chance="exact", v_min=0.0, v_max=40.0))]
+    #[pyo3(signature = (r_safe=8.0, eta=0.99, dt=0.1, u_min=-5.0, u_max=3.0, alpha=1.0, mode="adaptive", chance="exact", v_min=0.0, v_max=40.0, infeasible="least_violation"))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         r_safe: f64,
@@ -108,6 +108,7 @@ impl PySafetyFilter {
         chance: &str,
         v_min: f64,
         v_max: f64,
+        infeasible: &str,
     ) -> PyResult<Self> {
         let cfg = core::FilterConfig {
             r_safe,
@@ -120,6 +121,7 @@ impl PySafetyFilter {
             chance: core::ChanceMode::parse(chance).map_err(py_err)?,
             v_min,
             v_max,
+            infeasible: core::InfeasibleMode::parse(infeasible).map_err(py_err)?,
         };
         Ok(PySafetyFilter {
             inner: core::SafetyFilter::new(cfg).map_err(py_err)?,
@@ -253,8 +255,8 @@ impl PySafetyFilter {
     fn __repr__(&self) -> String {
         let c = self.inner.config();
         format!(
-            "SafetyFilter(r_safe={}, eta={}, dt={}, u_min={}, u_max={}, alpha={}, mode={:?}, chance={:?}, v_min={}, v_max={})",
-            c.r_safe, c.eta, c.dt, c.u_min, c.u_max, c.alpha, c.mode.name(), c.chance.name(), c.v_min, c.v_max
+            "SafetyFilter(r_safe={}, eta={}, dt={}, u_min={}, u_max={}, alpha={}, mode={:?}, chance={:?}, v_min={}, v_max={}, infeasible={:?})",
+            c.r_safe, c.eta, c.dt, c.u_min, c.u_max, c.alpha, c.mode.name(), c.chance.name(), c.v_min, c.v_max, c.infeasible.name()
         )
     }
 }
@@ -348,20 +350,7 @@ fn record_dict<'py>(
     sim: &core::Simulator,
     r: &core::StepRecord,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
-    d.set_item("time", r.time)?;
-    d.set_item("u_nominal", r.u_nominal)?;
-    d.set_item("u", r.filter.u)?;
-    d.set_item("alpha", r.filter.alpha)?;
-    d.set_item("alpha_min", r.filter.alpha_min)?;
-    d.set_item("feasible", r.filter.feasible)?;
-    d.set_item("active", r.filter.active)?;
-    d.set_item("alpha_dt_exceeds", r.filter.alpha_dt_exceeds)?;
-    d.set_item("min_distance", r.min_distance)?;
-    d.set_item("collision", r.collision)?;
-    d.set_item("violation", r.violation)?;
-    d.set_item("ego_s", r.ego_s)?;
-    d.set_item("ego_v", r.ego_v)?;
+    let d = fields_dict(py, r)?;
     d.set_item("distances", PyArray1::from_slice(py, sim.distances()))?;
     let n = 1 + sim.others().len();
     let road = sim.road();
@@ -465,8 +454,8 @@ impl PySimulator {
     }
 
     /// The scenario as TOML text.
-    fn scenario_toml(&self) -> String {
-        self.inner.scenario().to_toml()
+    fn scenario_toml(&self) -> PyResult<String> {
+        self.inner.scenario().to_toml().map_err(py_err)
     }
 
     #[getter]
@@ -570,22 +559,6 @@ pub struct PyMergeEnv {
     obs: Vec<f32>,
 }
 
-fn info_dict<'py>(py: Python<'py>, i: &core::StepInfo) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
-    d.set_item("u_nominal", i.u_nominal)?;
-    d.set_item("u_safe", i.u_safe)?;
-    d.set_item("alpha", i.alpha)?;
-    d.set_item("alpha_min", i.alpha_min)?;
-    d.set_item("filter_active", i.filter_active)?;
-    d.set_item("feasible", i.feasible)?;
-    d.set_item("alpha_dt_exceeds", i.alpha_dt_exceeds)?;
-    d.set_item("min_distance", i.min_distance)?;
-    d.set_item("cost", i.cost)?;
-    d.set_item("collision", i.collision)?;
-    d.set_item("success", i.success)?;
-    Ok(d)
-}
-
 #[pymethods]
 impl PyMergeEnv {
     /// `filter`: dict of filter overrides (mode, alpha, eta, r_safe, chance, …); `env`: dict of
@@ -620,7 +593,7 @@ impl PyMergeEnv {
             tr.reward,
             tr.terminated,
             tr.truncated,
-            info_dict(py, &tr.info)?,
+            fields_dict(py, &tr.info)?,
         ))
     }
 
@@ -681,11 +654,7 @@ impl PyBatchEnv {
         seed: u64,
         autoreset: &str,
     ) -> PyResult<Self> {
-        let mode = match autoreset {
-            "next_step" => core::Autoreset::NextStep,
-            "same_step" => core::Autoreset::SameStep,
-            other => return Err(PyValueError::new_err(format!("invalid value for `autoreset`: {other:?} (expected \"next_step\" or \"same_step\")"))),
-        };
+        let mode = core::Autoreset::parse(autoreset).map_err(py_err)?;
         let (scn, f, e) = env_parts(scenario, filter, env)?;
         let inner = core::BatchEnv::new(num_envs, scn, Some(f), e, seed, mode).map_err(py_err)?;
         let buf = inner.buffers();
@@ -755,7 +724,7 @@ impl PyBatchEnv {
                 core::Autoreset::NextStep => None,
             },
             PyArray1::from_slice(py, &b.reset_flag),
-            batch_info(py, &b.info)?,
+            columns_dict(py, &b.info)?,
         ))
     }
 
@@ -835,24 +804,6 @@ impl PyBatchEnv {
     }
 }
 
-fn batch_info<'py>(py: Python<'py>, info: &[core::StepInfo]) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
-    let f = |g: fn(&core::StepInfo) -> f64| PyArray1::from_iter(py, info.iter().map(g));
-    let b = |g: fn(&core::StepInfo) -> bool| PyArray1::from_iter(py, info.iter().map(g));
-    d.set_item("u_nominal", f(|i| i.u_nominal))?;
-    d.set_item("u_safe", f(|i| i.u_safe))?;
-    d.set_item("alpha", f(|i| i.alpha))?;
-    d.set_item("alpha_min", f(|i| i.alpha_min))?;
-    d.set_item("filter_active", b(|i| i.filter_active))?;
-    d.set_item("feasible", b(|i| i.feasible))?;
-    d.set_item("alpha_dt_exceeds", b(|i| i.alpha_dt_exceeds))?;
-    d.set_item("min_distance", f(|i| i.min_distance))?;
-    d.set_item("cost", f(|i| i.cost))?;
-    d.set_item("collision", b(|i| i.collision))?;
-    d.set_item("success", b(|i| i.success))?;
-    Ok(d)
-}
-
 // ---------------------------------------------------------------------------------------------
 
 /// Names of the embedded scenarios.
@@ -871,6 +822,49 @@ fn load_scenario<'py>(
     to_py(py, &s)
 }
 
+/// The keywords of `gymnasium.make("SafeMerge-v0", ...)` but `scenario` and `render_mode`
+/// (`FILTER_KEYWORDS` and `ENV_KEYWORDS`), as the (filter, env) dicts that `MergeEnv` and
+/// `BatchEnv` take. An absent or None keyword keeps its default; errors name the keyword.
+#[pyfunction]
+fn configs_from_keywords<'py>(
+    py: Python<'py>,
+    keywords: &Bound<'py, PyAny>,
+) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
+    let k: core::keywords::Keywords = from_py("", keywords)?;
+    let (f, e) = k.configs().map_err(py_err)?;
+    Ok((to_py(py, &f)?, to_py(py, &e)?))
+}
+
+/// The names and layouts defined in the core, as module constants.
+fn add_names(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    let py = m.py();
+    let names = |xs: &[&str]| PyTuple::new(py, xs);
+    m.add("FILTER_MODES", names(core::FilterMode::NAMES)?)?;
+    m.add("CHANCE_MODES", names(core::ChanceMode::NAMES)?)?;
+    m.add("INFEASIBLE_MODES", names(core::InfeasibleMode::NAMES)?)?;
+    m.add("ACTION_MODES", names(core::ActionMode::NAMES)?)?;
+    m.add("AUTORESET_MODES", names(core::Autoreset::NAMES)?)?;
+    m.add(
+        "INFO_KEYS",
+        names(&<core::StepInfo as core::Fields>::names())?,
+    )?;
+    m.add("FILTER_KEYWORDS", names(&core::keywords::FILTER_KEYWORDS)?)?;
+    m.add("ENV_KEYWORDS", names(&core::keywords::ENV_KEYWORDS)?)?;
+    let fields = |fs: &[core::env::ObsField]| {
+        PyTuple::new(py, fs.iter().map(|f| (f.name, f.description, f.scale)))
+    };
+    m.add("OBS_EGO_FIELDS", fields(&core::env::OBS_EGO_FIELDS)?)?;
+    m.add(
+        "OBS_VEHICLE_FIELDS",
+        fields(&core::env::OBS_VEHICLE_FIELDS)?,
+    )?;
+    m.add("POS_SCALE", core::env::POS_SCALE)?;
+    m.add("VEL_SCALE", core::env::VEL_SCALE)?;
+    m.add("LAT_SCALE", core::env::LAT_SCALE)?;
+    m.add("MAX_K_NEAREST", core::env::MAX_K_NEAREST)?;
+    Ok(())
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PySafetyFilter>()?;
@@ -880,7 +874,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyBatchEnv>()?;
     m.add_function(wrap_pyfunction!(scenario_names, m)?)?;
     m.add_function(wrap_pyfunction!(load_scenario, m)?)?;
+    m.add_function(wrap_pyfunction!(configs_from_keywords, m)?)?;
     experiments::register(m)?;
+    add_names(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }
