@@ -44,6 +44,8 @@ MAX_K_NEAREST: int
 """The largest `k_nearest`."""
 
 class FilterResult:
+    """One filter call's result. Fields a filter rule adds to its decision are attributes too."""
+
     u: Union[float, npt.NDArray[np.float64]]
     alpha: float
     alpha_min: float
@@ -61,6 +63,7 @@ class FilterResult:
 class SafetyFilter:
     mode: str
     chance: str
+    infeasible: str
     def __init__(
         self,
         r_safe: float = 8.0,
@@ -113,10 +116,23 @@ class Simulator:
     n_others: int
     def __init__(self, scenario: Optional[Scenario] = None, filter: Optional[SafetyFilter] = None, seed: int = 0) -> None: ...
     def reset(self, seed: Optional[int] = None) -> dict[str, Any]: ...
-    def step(self, u_nominal: float, alpha_nominal: Optional[float] = None) -> dict[str, Any]: ...
+    def step(self, u_nominal: float, alpha_nominal: Optional[float] = None) -> dict[str, Any]:
+        """One step; the record: time, u_nominal, u, alpha, alpha_min, active, feasible,
+        alpha_dt_exceeds, min_distance, collision, violation, ego_s, ego_v, and the state it left:
+        distances (M,), positions and velocities (1 + M, 2), the ego first."""
+        ...
     def rollout(
-        self, policy: Union[None, float, Callable[[dict[str, Any]], float]] = None, steps: Optional[int] = None
-    ) -> dict[str, npt.NDArray[Any]]: ...
+        self,
+        policy: Union[None, float, Callable[[dict[str, Any]], float]] = None,
+        steps: Optional[int] = None,
+        alpha_nominal: Optional[float] = None,
+        stop_at_end: bool = False,
+        stop_at_collision: bool = False,
+    ) -> dict[str, npt.NDArray[Any]]:
+        """Up to `steps` steps (default: the scenario's), row 0 the start (its filter columns NaN,
+        `feasible` True, the flags False). Keys: the step record's fields as (rows,) arrays,
+        positions and velocities (rows, 1 + M, 2), others_s, others_v, distances and h (rows, M)."""
+        ...
     def distances(self) -> npt.NDArray[np.float64]: ...
     def scenario_toml(self) -> str: ...
 
@@ -181,25 +197,30 @@ def validity_study(
     seed: int = 0,
     alpha_range: tuple[float, float] = (0.1, 1.0),
     u_nominal_range: Optional[tuple[float, float]] = None,
-    fallback: str = "least_violation",
     chunk: int = 500,
     progress: Optional[Callable[[int], Any]] = None,
-) -> dict[str, Any]: ...
+) -> dict[str, Any]:
+    """{"summary": dict, "columns": dict of (trials,) arrays}; the filter is the scenario's
+    (`filter.infeasible = "nominal"` for a CBF-QP that fails and hands ū through)."""
+    ...
 def validity_trial_trace(
     scenario: Scenario,
     index: int,
     seed: int = 0,
     alpha_range: tuple[float, float] = (0.1, 1.0),
     u_nominal_range: Optional[tuple[float, float]] = None,
-    fallback: str = "least_violation",
-) -> dict[str, Any]: ...
+) -> dict[str, Any]:
+    """{"stats": dict, "trace": the rollout dict of `Simulator.rollout`}."""
+    ...
 def trace(
     scenario: Scenario,
     u_nominal: Optional[float] = None,
     alpha_nominal: Optional[float] = None,
-    fallback: str = "least_violation",
     steps: Optional[int] = None,
     stop_at_end: bool = False,
     seed: int = 0,
     stop_at_collision: bool = True,
-) -> dict[str, npt.NDArray[Any]]: ...
+) -> dict[str, npt.NDArray[Any]]:
+    """`Simulator(scenario, seed=seed).rollout(u_nominal, steps, alpha_nominal, stop_at_end,
+    stop_at_collision)`: the same dict."""
+    ...

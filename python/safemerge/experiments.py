@@ -133,7 +133,7 @@ def validity(
     which the constraint set was empty (in `adaptive` mode: after some h <= 0). `filter`, `random`
     and `overrides` (top-level fields such as `steps`) replace fields of the scenario.
     """
-    scn = scenario(scenario_name, filter={**(filter or {}), "mode": mode, "chance": chance}, random=random, **(overrides or {}))
+    scn = scenario(scenario_name, filter={**(filter or {}), "mode": mode, "chance": chance, "infeasible": fallback}, random=random, **(overrides or {}))
     bar = _Progress(trials, f"validity {mode}/{chance}") if progress else None
     t0 = time.perf_counter()
     try:
@@ -143,7 +143,6 @@ def validity(
             seed=seed,
             alpha_range=tuple(alpha_range),
             u_nominal_range=None if u_nominal_range is None else tuple(u_nominal_range),
-            fallback=fallback,
             progress=bar,
         )
     finally:
@@ -264,8 +263,8 @@ def fixed_vs_adaptive(seed: int = 0, scenario_name: str = "fixed_vs_adaptive") -
     alpha_bar = base["filter"]["alpha"]
     runs = {}
     for key, mode, fallback in (("adaptive", "adaptive", "least_violation"), ("fixed_nominal", "fixed", "nominal"), ("fixed", "fixed", "least_violation")):
-        s = scenario(scenario_name, filter={"mode": mode})
-        runs[key] = _run(_core.trace(s, fallback=fallback, seed=seed), alpha_bar)
+        s = scenario(scenario_name, filter={"mode": mode, "infeasible": fallback})
+        runs[key] = _run(_core.trace(s, seed=seed), alpha_bar)
     same = bool(np.allclose(runs["fixed"]["u"][1:], runs["adaptive"]["u"][1:], atol=1e-6))
     return {"scenario": scenario_name, "alpha_bar": alpha_bar, "dt": base["filter"]["dt"], "r_safe": base["filter"]["r_safe"], "seed": seed, "runs": runs, "fixed_equals_adaptive": same}
 

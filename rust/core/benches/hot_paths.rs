@@ -29,6 +29,7 @@ fn filter_once(flt: &mut SafetyFilter, ego: &Agent, others: &[Agent]) -> FilterS
         others,
         u_nominal: 1.0,
         alpha_nominal: None,
+        routes: None,
     }))
 }
 
@@ -75,7 +76,7 @@ fn filter_planar(c: &mut Criterion) {
 
 fn env_step(c: &mut Criterion) {
     let scn = Scenario::named("random").unwrap();
-    let mut env = MergeEnv::new(scn, None, EnvConfig::default(), 0).unwrap();
+    let mut env = MergeEnv::new(scn, EnvConfig::default(), 0).unwrap();
     let mut obs = vec![0.0f32; env.obs_dim()];
     env.reset(Some(0), &mut obs);
     c.bench_function("env_step", |b| {
@@ -92,8 +93,7 @@ fn batch_step(c: &mut Criterion) {
     let mut g = c.benchmark_group("batch_step");
     for n in [64usize, 1024, 4096] {
         let scn = Scenario::named("random").unwrap();
-        let mut env =
-            BatchEnv::new(n, scn, None, EnvConfig::default(), 0, Autoreset::NextStep).unwrap();
+        let mut env = BatchEnv::new(n, scn, EnvConfig::default(), 0, Autoreset::NextStep).unwrap();
         let mut buf = env.buffers();
         let actions = vec![0.3; n];
         env.reset(Some(0), &mut buf.obs).unwrap();

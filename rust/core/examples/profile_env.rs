@@ -7,13 +7,8 @@ fn main() {
         .nth(1)
         .and_then(|s| s.parse().ok())
         .unwrap_or(1_000_000);
-    let mut env = MergeEnv::new(
-        Scenario::named("random").unwrap(),
-        None,
-        EnvConfig::default(),
-        0,
-    )
-    .unwrap();
+    let mut env =
+        MergeEnv::new(Scenario::named("random").unwrap(), EnvConfig::default(), 0).unwrap();
     let mut obs = vec![0.0f32; env.obs_dim()];
     env.reset(Some(0), &mut obs);
     let t0 = std::time::Instant::now();

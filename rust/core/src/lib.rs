@@ -1,33 +1,29 @@
 //! safemerge-core: the probabilistic CBF safety filter with adaptive α of Lyu, Luo and Dolan,
 //! "Probabilistic Safety-Assured Adaptive Merging Control for Autonomous Vehicles", and a
 //! ramp-merging simulator built around it. No Python in here; see `rust/py` for the bindings.
+//!
+//! * [`filter`]: the filter (terms, QPs, configuration, the rules of its modes, the planar form).
+//! * [`world`]: road, vehicles, drivers, scenarios, the simulator, recorded rollouts.
+//! * [`env`]: the RL env, the batch of envs, the observation, the `gymnasium.make` keywords.
+//! * [`study`]: the paper's experiments. [`render`]: a top-down picture.
+//! * [`error`]: the one error type; [`names`]: names and field lists defined once.
 
-pub mod cbf;
+pub mod env;
 pub mod error;
 pub mod filter;
 pub mod names;
-pub mod qp;
+pub mod render;
+pub mod study;
+pub mod world;
 
-pub use cbf::{Agent, ChanceMode, Mat2, PairTerm, Vec2};
+pub use env::{
+    ActionMode, Autoreset, BatchBuffers, BatchEnv, BatchOut, EnvConfig, Keywords, MergeEnv,
+    RewardConfig, StepInfo, Transition,
+};
 pub use error::{Error, Result};
 pub use filter::{
-    FilterConfig, FilterInput, FilterMode, FilterOverrides, FilterStep, InfeasibleMode, PlanarStep,
-    SafetyFilter,
+    Agent, ChanceMode, Context, FilterConfig, FilterInput, FilterMode, FilterOverrides, FilterStep,
+    InfeasibleMode, Mat2, PairTerm, PlanarStep, Route, Routes, Rule, SafetyFilter, Vec2,
 };
 pub use names::{Fields, Value};
-pub mod driver;
-pub mod road;
-pub mod scenario;
-pub mod sim;
-pub mod vehicle;
-
-pub use scenario::Scenario;
-pub use sim::{Simulator, StepRecord, Trajectory};
-pub mod batch;
-pub mod env;
-
-pub use batch::{Autoreset, BatchBuffers, BatchEnv, BatchOut};
-pub use env::{ActionMode, EnvConfig, MergeEnv, RewardConfig, StepInfo, Transition};
-pub mod experiments;
-pub mod keywords;
-pub mod render;
+pub use world::{Rollout, RolloutConfig, Scenario, Simulator, StepRecord};

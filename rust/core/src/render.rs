@@ -7,9 +7,9 @@
 
 use tiny_skia::{Color, FillRule, Paint, PathBuilder, Pixmap, Rect, Stroke, Transform};
 
-use crate::cbf::Vec2;
-use crate::road::Lane;
-use crate::sim::Simulator;
+use crate::filter::Vec2;
+use crate::world::Lane;
+use crate::world::Simulator;
 
 pub const WIDTH: u32 = 800;
 pub const HEIGHT: u32 = 240;

@@ -1,12 +1,12 @@
 //! Simulator, env and batch: determinism, batch/single equivalence, scenario errors.
 
 use safemerge_core::{
-    Autoreset, BatchEnv, EnvConfig, Error, FilterConfig, FilterMode, MergeEnv, Scenario, Simulator,
+    Autoreset, BatchEnv, EnvConfig, Error, FilterMode, MergeEnv, Scenario, Simulator,
 };
 
 #[test]
 fn every_embedded_scenario_parses() {
-    for (name, _) in safemerge_core::scenario::EMBEDDED {
+    for (name, _) in safemerge_core::world::scenario::EMBEDDED {
         let s = Scenario::named(name).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert!(s.steps > 0);
     }
@@ -31,7 +31,7 @@ fn unknown_and_ill_typed_fields_are_rejected_with_their_name() {
 #[test]
 fn seeded_runs_are_bit_identical_and_seeds_matter() {
     let run = |seed| {
-        let mut sim = Simulator::new(Scenario::named("random").unwrap(), None, seed).unwrap();
+        let mut sim = Simulator::new(Scenario::named("random").unwrap(), seed).unwrap();
         (0..200)
             .map(|k| {
                 sim.step_unchecked((k % 7) as f64 - 3.0, None)
@@ -49,10 +49,10 @@ fn batch_env_i_is_the_single_env_seeded_seed_plus_i() {
     let (n, seed) = (5usize, 40u64);
     let scn = Scenario::named("random").unwrap();
     let cfg = EnvConfig::default();
-    let mut batch = BatchEnv::new(n, scn.clone(), None, cfg, seed, Autoreset::SameStep).unwrap();
+    let mut batch = BatchEnv::new(n, scn.clone(), cfg, seed, Autoreset::SameStep).unwrap();
     let d = batch.obs_dim();
     let mut singles: Vec<MergeEnv> = (0..n)
-        .map(|i| MergeEnv::new(scn.clone(), None, cfg, seed + i as u64).unwrap())
+        .map(|i| MergeEnv::new(scn.clone(), cfg, seed + i as u64).unwrap())
         .collect();
     let mut buf = batch.buffers();
     batch.reset(Some(seed), &mut buf.obs).unwrap();
@@ -90,8 +90,7 @@ fn batch_env_i_is_the_single_env_seeded_seed_plus_i() {
 #[test]
 fn bad_actions_leave_the_batch_untouched() {
     let scn = Scenario::named("random").unwrap();
-    let mut batch =
-        BatchEnv::new(3, scn, None, EnvConfig::default(), 0, Autoreset::NextStep).unwrap();
+    let mut batch = BatchEnv::new(3, scn, EnvConfig::default(), 0, Autoreset::NextStep).unwrap();
     let mut buf = batch.buffers();
     batch.reset(Some(0), &mut buf.obs).unwrap();
     let before: Vec<f64> = batch.envs().iter().map(|e| e.sim().ego().s).collect();
@@ -104,11 +103,9 @@ fn bad_actions_leave_the_batch_untouched() {
 #[test]
 fn adaptive_filter_keeps_the_default_scenario_safe_where_none_collides() {
     let run = |mode| {
-        let cfg = FilterConfig {
-            mode,
-            ..Scenario::named("default").unwrap().filter
-        };
-        let mut sim = Simulator::new(Scenario::named("default").unwrap(), Some(cfg), 0).unwrap();
+        let mut scn = Scenario::named("default").unwrap();
+        scn.filter.mode = mode;
+        let mut sim = Simulator::new(scn, 0).unwrap();
         let u = sim.scenario_u_nominal();
         (0..300)
             .map(|_| sim.step_unchecked(u, None))
@@ -125,7 +122,7 @@ fn randomized_starts_draw_s_and_v_and_keep_the_rest_of_the_ego() {
     scn.ego.noise.cov = [[0.5, 0.1], [0.1, 0.3]];
     scn.ego.d = 0.25;
     let (lo, hi) = (scn.random.unwrap().ego_s, scn.random.unwrap().ego_v);
-    let mut sim = Simulator::new(scn, None, 3).unwrap();
+    let mut sim = Simulator::new(scn, 3).unwrap();
     for seed in 0..20 {
         sim.reset(Some(seed));
         let ego = sim.ego();
@@ -134,5 +131,36 @@ fn randomized_starts_draw_s_and_v_and_keep_the_rest_of_the_ego() {
         assert_eq!(ego.noise_cov.m22, 0.3);
         assert_eq!(ego.d, 0.25);
         assert!((lo[0]..lo[1]).contains(&ego.s) && (hi[0]..hi[1]).contains(&ego.v));
+    }
+}
+
+#[test]
+fn routes_start_at_each_vehicle_and_follow_its_lane() {
+    use safemerge_core::world::Lane;
+    let mut sim = Simulator::new(Scenario::named("two_vehicles_case1").unwrap(), 0).unwrap();
+    for _ in 0..3 {
+        sim.step_unchecked(0.0, None);
+    }
+    let (ego, others) = sim.routes();
+    let road = *sim.road();
+    assert_eq!(ego.start, sim.ego().position(&road));
+    assert_eq!(ego.dir, sim.ego().tangent(&road));
+    assert_eq!(others.len(), sim.others().len());
+    for (r, m) in others.iter().zip(sim.others()) {
+        assert_eq!((r.start, r.dir), (m.position(&road), m.tangent(&road)));
+        let on_ramp = m.lane == Lane::Ramp && m.s < 0.0;
+        assert_eq!(r.len, if on_ramp { -m.s } else { f64::INFINITY });
+        // Beyond the merge point the route runs along the main road at the vehicle's offset.
+        let p = r.at(r.len.min(1e3) + 10.0);
+        assert!(
+            (p.y - m.d
+                * if on_ramp {
+                    road.normal(m.lane, m.s).y
+                } else {
+                    1.0
+                })
+            .abs()
+                < 1e-9
+        );
     }
 }

@@ -1,15 +1,19 @@
-//! Python → core conversions with errors that name the argument and its value.
+//! Python ↔ core conversions. Errors are the core's (named field and value), raised through
+//! [`py_err`].
 
 use numpy::{AllowTypeChange, PyArray1, PyArrayLikeDyn, PyUntypedArrayMethods};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
-use pyo3::types::{PyBool, PyDict, PyString};
+use pyo3::types::{PyBool, PyDict, PyString, PyTuple};
 use serde::de::DeserializeOwned;
 
-use core::{Fields, Mat2, Value, Vec2};
-use safemerge_core as core;
+use crate::error::py_err;
+use safemerge_core as smc;
+use smc::error::{check_all_finite, check_cov};
+use smc::{Error, Fields, Mat2, Value, Vec2};
 
-fn repr(obj: &Bound<'_, PyAny>) -> String {
+/// `repr(obj)`, for messages about a Python value.
+pub fn repr(obj: &Bound<'_, PyAny>) -> String {
     obj.repr()
         .map(|r| r.to_string())
         .unwrap_or_else(|_| "<unrepresentable>".into())
@@ -17,31 +21,21 @@ fn repr(obj: &Bound<'_, PyAny>) -> String {
 
 /// Any array-like of numbers as (values in row-major order, shape), finite or not.
 fn numbers(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<(Vec<f64>, Vec<usize>)> {
-    let a: PyArrayLikeDyn<'_, f64, AllowTypeChange> = obj.extract().map_err(|_| {
-        PyValueError::new_err(format!(
-            "invalid value for `{name}`: {} (expected an array of numbers)",
-            repr(obj)
-        ))
-    })?;
+    let a: PyArrayLikeDyn<'_, f64, AllowTypeChange> = obj
+        .extract()
+        .map_err(|_| py_err(Error::param(name, repr(obj), "an array of numbers")))?;
     Ok((a.as_array().iter().copied().collect(), a.shape().to_vec()))
 }
 
 /// Any array-like of finite numbers as (values, shape).
 fn array(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<(Vec<f64>, Vec<usize>)> {
     let (values, shape) = numbers(name, obj)?;
-    if let Some(i) = values.iter().position(|x| !x.is_finite()) {
-        return Err(PyValueError::new_err(format!(
-            "invalid value for `{name}`: element {i} is {} (expected finite numbers)",
-            values[i]
-        )));
-    }
+    check_all_finite(name, &values).map_err(py_err)?;
     Ok((values, shape))
 }
 
 fn shape_err(name: &str, got: &[usize], expected: &str) -> PyErr {
-    PyValueError::new_err(format!(
-        "wrong shape for `{name}`: got {got:?}, expected {expected}"
-    ))
+    py_err(Error::shape(name, format!("{got:?}"), expected))
 }
 
 pub fn vec2(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<Vec2> {
@@ -59,12 +53,7 @@ pub fn seed_value(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<u64> {
     } else {
         obj.extract::<u64>().ok()
     };
-    seed.ok_or_else(|| {
-        PyValueError::new_err(format!(
-            "invalid value for `{name}`: {} (expected an int in [0, 2**64))",
-            repr(obj)
-        ))
-    })
+    seed.ok_or_else(|| py_err(Error::param(name, repr(obj), "an int in [0, 2**64)")))
 }
 
 /// The actions of a batch of `n` envs, each of dimension `d`: shape (n, d), or (n,) when d = 1.
@@ -87,13 +76,14 @@ pub fn flat(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
     Ok(numbers(name, obj)?.0)
 }
 
-/// Any serde-serializable core value (configurations, scenarios) as Python dicts and lists.
-pub fn to_py<'py, T: serde::Serialize>(py: Python<'py>, value: &T) -> PyResult<Bound<'py, PyAny>> {
-    pythonize::pythonize(py, value).map_err(|e| PyValueError::new_err(e.to_string()))
+/// A sequence of bools (a mask).
+pub fn bools(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<Vec<bool>> {
+    obj.extract()
+        .map_err(|_| py_err(Error::param(name, repr(obj), "a sequence of bools")))
 }
 
 fn cov_of(name: &str, v: &[f64]) -> PyResult<Mat2> {
-    core::error::check_cov(name, [[v[0], v[1]], [v[2], v[3]]]).map_err(super::py_err)?;
+    check_cov(name, [[v[0], v[1]], [v[2], v[3]]]).map_err(py_err)?;
     Ok(Mat2::new(v[0], v[1], v[2], v[3]))
 }
 
@@ -140,13 +130,40 @@ pub fn mats2(name: &str, obj: &Bound<'_, PyAny>, m: usize) -> PyResult<Vec<Mat2>
         .collect()
 }
 
-/// Deserializes a dict into a core config; an error names the path of the bad field under `name`.
-pub fn from_py<T: DeserializeOwned>(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<T> {
-    core::error::deserialize(name, &mut pythonize::Depythonizer::from_object(obj))
-        .map_err(super::py_err)
+/// Any serde-serializable core value (configurations, scenarios) as Python dicts and lists.
+pub fn to_py<'py, T: serde::Serialize>(py: Python<'py>, value: &T) -> PyResult<Bound<'py, PyAny>> {
+    pythonize::pythonize(py, value).map_err(|e| PyValueError::new_err(e.to_string()))
 }
 
-fn value<'py>(py: Python<'py>, v: Value) -> PyResult<Bound<'py, PyAny>> {
+/// Deserializes a dict into a core config; an error names the path of the bad field under
+/// `name` (the path alone when `name` is empty).
+pub fn from_py<T: DeserializeOwned>(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<T> {
+    smc::error::deserialize(name, &mut pythonize::Depythonizer::from_object(obj)).map_err(py_err)
+}
+
+/// A scenario from an embedded name, a path (str or os.PathLike) or a dict, validated.
+pub fn scenario_from_py(obj: &Bound<'_, PyAny>) -> PyResult<smc::Scenario> {
+    if obj.is_instance_of::<PyDict>() {
+        let s: smc::Scenario = from_py("scenario", obj)?;
+        s.validate().map_err(py_err)?;
+        return Ok(s);
+    }
+    let text: String = if obj.is_instance_of::<PyString>() {
+        obj.extract()?
+    } else if obj.hasattr("__fspath__")? {
+        obj.call_method0("__fspath__")?.extract()?
+    } else {
+        return Err(py_err(Error::param(
+            "scenario",
+            repr(obj),
+            "a name, a path or a dict",
+        )));
+    };
+    smc::Scenario::load(&text).map_err(py_err)
+}
+
+/// A core field value as a Python scalar.
+pub fn value<'py>(py: Python<'py>, v: Value) -> PyResult<Bound<'py, PyAny>> {
     Ok(match v {
         Value::F64(x) => x.into_pyobject(py)?.into_any(),
         Value::Bool(x) => x.into_pyobject(py)?.to_owned().into_any(),
@@ -166,7 +183,7 @@ pub fn fields_dict<'py, T: Fields>(py: Python<'py>, record: &T) -> PyResult<Boun
     result.map(|_| d)
 }
 
-/// One column of [`columns`], typed by the field's first value.
+/// One column of [`columns_dict`], typed by the field.
 enum Column {
     F64(Vec<f64>),
     Bool(Vec<bool>),
@@ -184,8 +201,11 @@ impl Column {
     }
 }
 
-/// The fields of `rows`, column by column: (name, values in row order).
-fn columns<T: Fields + Default>(rows: &[T]) -> Vec<(&'static str, Column)> {
+/// Records as a dict of (rows,) numpy arrays, one per field, the rows in order.
+pub fn columns_dict<'py, T: Fields + Default>(
+    py: Python<'py>,
+    rows: &[T],
+) -> PyResult<Bound<'py, PyDict>> {
     let n = rows.len();
     let mut cols = Vec::new();
     T::default().visit(&mut |name, v| {
@@ -205,16 +225,8 @@ fn columns<T: Fields + Default>(rows: &[T]) -> Vec<(&'static str, Column)> {
             k += 1;
         });
     }
-    cols
-}
-
-/// Records as a dict of (rows,) numpy arrays, one per field.
-pub fn columns_dict<'py, T: Fields + Default>(
-    py: Python<'py>,
-    rows: &[T],
-) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
-    for (name, col) in columns(rows) {
+    for (name, col) in cols {
         match col {
             Column::F64(c) => d.set_item(name, PyArray1::from_vec(py, c))?,
             Column::Bool(c) => d.set_item(name, PyArray1::from_vec(py, c))?,
@@ -224,32 +236,7 @@ pub fn columns_dict<'py, T: Fields + Default>(
     Ok(d)
 }
 
-/// A scenario from an embedded name, a path (str or os.PathLike) or a dict.
-pub fn scenario_from_py(obj: &Bound<'_, PyAny>) -> PyResult<core::Scenario> {
-    if obj.is_instance_of::<PyDict>() {
-        let s: core::Scenario = from_py("scenario", obj)?;
-        s.validate().map_err(super::py_err)?;
-        return Ok(s);
-    }
-    let text: String = if obj.is_instance_of::<PyString>() {
-        obj.extract()?
-    } else if obj.hasattr("__fspath__")? {
-        obj.call_method0("__fspath__")?.extract()?
-    } else {
-        return Err(PyValueError::new_err(format!(
-            "invalid value for `scenario`: {} (expected a name, a path or a dict)",
-            repr(obj)
-        )));
-    };
-    let path = std::path::Path::new(&text);
-    if text.ends_with(".toml") || path.is_file() {
-        let body = std::fs::read_to_string(path).map_err(|e| {
-            PyValueError::new_err(format!("invalid value for `scenario`: {text:?} ({e})"))
-        })?;
-        core::Scenario::from_toml(&body).map_err(|e| {
-            PyValueError::new_err(format!("invalid value for `scenario` ({text}): {e}"))
-        })
-    } else {
-        core::Scenario::named(&text).map_err(super::py_err)
-    }
+/// A tuple of names (a module constant).
+pub fn names<'py>(py: Python<'py>, xs: &[&str]) -> PyResult<Bound<'py, PyTuple>> {
+    PyTuple::new(py, xs)
 }

@@ -4,10 +4,9 @@
 
 use serde::Deserialize;
 
-use crate::cbf::ChanceMode;
-use crate::env::{ActionMode, EnvConfig, RewardConfig};
+use super::config::{ActionMode, EnvConfig, RewardConfig};
 use crate::error::Result;
-use crate::filter::{FilterConfig, FilterMode, FilterOverrides};
+use crate::filter::{ChanceMode, FilterConfig, FilterMode, FilterOverrides};
 
 /// The keywords that set the filter: the mode, then settings of the scenario's `filter` table.
 pub const FILTER_KEYWORDS: [&str; 5] = ["filter", "alpha", "eta", "r_safe", "chance"];

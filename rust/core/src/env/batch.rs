@@ -3,10 +3,10 @@
 
 use rayon::prelude::*;
 
-use crate::env::{EnvConfig, MergeEnv, StepInfo, Transition};
+use super::config::EnvConfig;
+use super::merge::{MergeEnv, StepInfo, Transition};
 use crate::error::{Error, Result};
-use crate::filter::FilterConfig;
-use crate::scenario::Scenario;
+use crate::world::Scenario;
 
 crate::names::named_enum! {
     /// When a finished sub-env starts its next episode (Gymnasium's `AutoresetMode`).
@@ -82,10 +82,10 @@ pub struct BatchEnv {
 }
 
 impl BatchEnv {
+    /// `n` envs of `scenario` and `cfg`; env i is the single env seeded with `seed + i`.
     pub fn new(
         n: usize,
         scenario: Scenario,
-        filter: Option<FilterConfig>,
         cfg: EnvConfig,
         seed: u64,
         autoreset: Autoreset,
@@ -93,7 +93,7 @@ impl BatchEnv {
         if n == 0 {
             return Err(Error::param("num_envs", 0, "num_envs >= 1"));
         }
-        let first = MergeEnv::new(scenario, filter, cfg, seed)?;
+        let first = MergeEnv::new(scenario, cfg, seed)?;
         let (obs_dim, act_dim) = (first.obs_dim(), first.action_dim());
         let mut envs = Vec::with_capacity(n);
         envs.push(first);
@@ -125,6 +125,12 @@ impl BatchEnv {
     }
     pub fn envs(&self) -> &[MergeEnv] {
         &self.envs
+    }
+    /// Env `index`; an error names the index and the batch's size.
+    pub fn env(&self, index: usize) -> Result<&MergeEnv> {
+        self.envs
+            .get(index)
+            .ok_or_else(|| Error::param("index", index, format!("index < {}", self.envs.len())))
     }
     pub fn autoreset(&self) -> Autoreset {
         self.autoreset

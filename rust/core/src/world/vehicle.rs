@@ -4,10 +4,10 @@
 use rand::Rng;
 use rand_distr::StandardNormal;
 
-use crate::cbf::{Agent, Mat2, Vec2};
-use crate::driver::DriverKind;
-use crate::road::{Lane, Road};
-use crate::scenario::{EgoConfig, NoiseConfig, VehicleConfig};
+use super::driver::DriverKind;
+use super::road::{Lane, Road};
+use super::scenario::{EgoConfig, NoiseConfig, VehicleConfig};
+use crate::filter::{Agent, Mat2, Route, Vec2};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Vehicle {
@@ -70,6 +70,12 @@ impl Vehicle {
         road.tangent(self.lane, self.s)
     }
 
+    /// Its predicted route along its lane ([`Road::route`]).
+    #[inline]
+    pub fn route(&self, road: &Road) -> Route {
+        road.route(self.lane, self.s, self.d)
+    }
+
     /// The vehicle as the filter sees it. The lateral lane-keeping drift is not part of the model.
     #[inline]
     pub fn agent(&self, road: &Road) -> Agent {
@@ -122,8 +128,8 @@ mod tests {
 
     #[test]
     fn one_step_of_the_dynamics_by_hand() {
-        use crate::road::{Lane, Road};
-        use crate::scenario::VehicleConfig;
+        use crate::world::road::{Lane, Road};
+        use crate::world::scenario::VehicleConfig;
         use rand::SeedableRng;
         // Zero covariance: ε is the mean (0.3, 0.2) exactly, whatever the stream draws.
         let cfg = |lane| VehicleConfig {

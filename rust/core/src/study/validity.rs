@@ -1,159 +1,20 @@
-//! The paper's experiments (Section IV) as plain functions over the simulator.
-//!
-//! * [`run_validity`]: the batched validity study. Trial i draws a start from the scenario's
-//!   `[random]` ranges (the simulator's own recoverable-start rule, exactly as a reset of the
-//!   scenario's Gymnasium env), a nominal ᾱ and ū from [`ValidityConfig`], and runs to the end of
-//!   the episode: the ego past `road.merge_end`, a collision, or `steps`. Trials run in parallel
-//!   (rayon, one chunk of trials per task) with a progress callback; trial i depends only on
-//!   (seed, i), so the result does not depend on the number of threads or the chunk size.
-//! * [`run_trace`]: one recorded rollout with a constant ū and ᾱ, for the figures and for the
-//!   fixed-α comparison. [`Fallback::Nominal`] models the "traditional" CBF whose QP simply fails
-//!   when its constraint set is empty and hands the nominal ū through.
-//!
-//! Trial seeds: `trial_seed(seed, i)` (SplitMix64 of SplitMix64(seed) + i) seeds the simulator;
-//! ᾱ and ū come from a ChaCha8 stream 1 with the same seed, so they do not shift the noise.
+//! The validity study (paper IV-A), batched. Trial i draws a start from the scenario's
+//! `[random]` ranges (the simulator's own recoverable-start rule, exactly as a reset of the
+//! scenario's Gymnasium env), a nominal ᾱ and ū from [`ValidityConfig`], and runs the simulator
+//! to the end of the episode: the ego past `road.merge_end`, a collision, or `steps`. The filter
+//! is the scenario's (a "nominal" comparison is `filter.infeasible = "nominal"`). Trials run in
+//! parallel (rayon, one chunk of trials per task) with a progress callback; trial i depends only
+//! on (seed, i) (see [`super::trial_seed`]), so the result does not depend on the number of
+//! threads or the chunk size.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
-use crate::cbf::Agent;
+use super::trial_seed;
 use crate::error::{Error, Result};
-use crate::filter::{FilterConfig, FilterInput, FilterMode, FilterStep, SafetyFilter};
 use crate::names::{Fields, Value};
-use crate::scenario::Scenario;
-use crate::sim::{Simulator, StepRecord};
-
-/// SplitMix64: a fast bijective mixer (Steele et al. 2014), used to derive per-trial seeds.
-#[inline]
-pub fn splitmix64(mut x: u64) -> u64 {
-    x = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    x ^ (x >> 31)
-}
-
-/// The simulator seed of trial `i` of a study seeded with `seed`.
-#[inline]
-pub fn trial_seed(seed: u64, i: u64) -> u64 {
-    splitmix64(splitmix64(seed).wrapping_add(i))
-}
-
-/// What a filter does when its constraint set is empty at the α it uses.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum Fallback {
-    /// The library's behaviour: the deterministic least-violation action.
-    #[default]
-    LeastViolation,
-    /// A CBF-QP that simply fails: the nominal ū (clipped to the bounds) is applied.
-    Nominal,
-}
-
-impl Fallback {
-    pub fn parse(s: &str) -> Result<Self> {
-        match s {
-            "least_violation" => Ok(Fallback::LeastViolation),
-            "nominal" => Ok(Fallback::Nominal),
-            _ => Err(Error::param(
-                "fallback",
-                format!("{s:?}"),
-                "\"least_violation\" or \"nominal\"",
-            )),
-        }
-    }
-    pub fn name(self) -> &'static str {
-        match self {
-            Fallback::LeastViolation => "least_violation",
-            Fallback::Nominal => "nominal",
-        }
-    }
-}
-
-/// A simulator plus the filter decision rule: the library filter inside the simulator, or, for
-/// [`Fallback::Nominal`], an outside filter whose output is applied through a `none` filter.
-struct Runner {
-    sim: Simulator,
-    /// Some for [`Fallback::Nominal`]: the filter that decides; the simulator's own is `none`.
-    outer: Option<SafetyFilter>,
-    agents: Vec<Agent>,
-}
-
-impl Runner {
-    fn new(
-        scenario: Scenario,
-        filter: FilterConfig,
-        fallback: Fallback,
-        seed: u64,
-    ) -> Result<Self> {
-        let nominal = fallback == Fallback::Nominal && filter.mode != FilterMode::None;
-        let (sim_cfg, outer) = if nominal {
-            if scenario.predict_others {
-                return Err(Error::param(
-                    "fallback",
-                    "\"nominal\"",
-                    "a scenario with predict_others = false",
-                ));
-            }
-            let mut none = filter;
-            none.mode = FilterMode::None;
-            (none, Some(SafetyFilter::new(filter)?))
-        } else {
-            (filter, None)
-        };
-        Ok(Runner {
-            sim: Simulator::new(scenario, Some(sim_cfg), seed)?,
-            outer,
-            agents: Vec::new(),
-        })
-    }
-
-    fn reset(&mut self, seed: u64) {
-        self.sim.reset(Some(seed));
-        if let Some(f) = &mut self.outer {
-            f.reset();
-        }
-    }
-
-    /// One step; the record's `filter` is the deciding filter's step with `u` the applied action.
-    fn step(&mut self, u_nominal: f64, alpha_nominal: Option<f64>) -> StepRecord {
-        let Some(f) = &mut self.outer else {
-            return self.sim.step_unchecked(u_nominal, alpha_nominal);
-        };
-        let road = *self.sim.road();
-        let ego = self.sim.ego().agent(&road);
-        let dir = self.sim.ego().tangent(&road);
-        self.agents.clear();
-        self.agents
-            .extend(self.sim.others().iter().map(|m| m.agent(&road)));
-        let fs = f.filter(&FilterInput {
-            ego: &ego,
-            dir,
-            others: &self.agents,
-            u_nominal,
-            alpha_nominal,
-        });
-        let applied = if fs.feasible {
-            fs.u
-        } else {
-            u_nominal.clamp(fs.lo, fs.hi)
-        };
-        let mut rec = self.sim.step_unchecked(applied, None);
-        rec.u_nominal = u_nominal;
-        rec.filter = FilterStep {
-            u: applied,
-            active: applied != u_nominal.clamp(fs.lo, fs.hi),
-            ..fs
-        };
-        rec
-    }
-
-    fn finished(&self, rec: &StepRecord) -> bool {
-        rec.collision || rec.ego_s >= self.sim.scenario().road.merge_end
-    }
-}
-
-// ---------------------------------------------------------------------------------------------
-// The validity study
+use crate::world::{Rollout, Scenario, Simulator, StepRecord};
 
 /// The validity study: the start distribution is `scenario.random` (required), the filter is
 /// `scenario.filter`; per trial ᾱ ~ U(alpha_range) and ū ~ U(u_nominal_range) (lo = hi: fixed).
@@ -162,7 +23,6 @@ pub struct ValidityConfig {
     pub scenario: Scenario,
     pub alpha_range: [f64; 2],
     pub u_nominal_range: [f64; 2],
-    pub fallback: Fallback,
     /// Trials per parallel task (and per progress callback).
     pub chunk: usize,
 }
@@ -176,7 +36,6 @@ impl ValidityConfig {
             scenario,
             alpha_range: [0.1, 1.0],
             u_nominal_range: [u, u],
-            fallback: Fallback::LeastViolation,
             chunk: 500,
         }
     }
@@ -294,11 +153,11 @@ impl Fields for TrialStats {
     }
 }
 
-/// Draws trial i's start, ᾱ and ū into `runner`.
-fn setup_trial(runner: &mut Runner, cfg: &ValidityConfig, seed: u64, i: u64) -> (f64, f64, bool) {
+/// Draws trial i's start, ᾱ and ū into `sim`.
+fn setup_trial(sim: &mut Simulator, cfg: &ValidityConfig, seed: u64, i: u64) -> (f64, f64, bool) {
     let ts = trial_seed(seed, i);
-    runner.reset(ts);
-    let recoverable = runner.sim.recoverable();
+    sim.reset(Some(ts));
+    let recoverable = sim.recoverable();
     let mut rng = ChaCha8Rng::seed_from_u64(ts);
     rng.set_stream(1);
     let mut u = |[a, b]: [f64; 2]| if a < b { rng.random_range(a..b) } else { a };
@@ -308,19 +167,19 @@ fn setup_trial(runner: &mut Runner, cfg: &ValidityConfig, seed: u64, i: u64) -> 
 }
 
 fn run_trial_in(
-    runner: &mut Runner,
+    sim: &mut Simulator,
     cfg: &ValidityConfig,
     seed: u64,
     i: u64,
     mut on_step: impl FnMut(&Simulator, &StepRecord),
 ) -> TrialStats {
-    let (alpha, u_nom, recoverable) = setup_trial(runner, cfg, seed, i);
-    let min0 = runner.sim.last().min_distance;
+    let (alpha, u_nom, recoverable) = setup_trial(sim, cfg, seed, i);
+    let min0 = sim.last().min_distance;
     let mut st = TrialStats {
         alpha_nominal: alpha,
         u_nominal: u_nom,
-        ego_s0: runner.sim.ego().s,
-        ego_v0: runner.sim.ego().v,
+        ego_s0: sim.ego().s,
+        ego_v0: sim.ego().v,
         d0: min0,
         recoverable,
         min_distance: min0,
@@ -332,8 +191,8 @@ fn run_trial_in(
         st.first_violation = Some(0);
     }
     for k in 1..=cfg.scenario.steps as u32 {
-        let rec = runner.step(u_nom, Some(alpha));
-        on_step(&runner.sim, &rec);
+        let rec = sim.step_unchecked(u_nom, Some(alpha));
+        on_step(sim, &rec);
         st.steps = k;
         st.min_distance = st.min_distance.min(rec.min_distance);
         let f = &rec.filter;
@@ -354,22 +213,22 @@ fn run_trial_in(
         if rec.collision {
             st.collision_step = Some(k);
         }
-        if runner.finished(&rec) {
+        if sim.finished(&rec) {
             st.success = !rec.collision;
             break;
         }
     }
-    let es = runner.sim.ego().s;
-    st.ahead_of = runner.sim.others().iter().filter(|m| m.s < es).count() as u32;
-    st.n_others = runner.sim.others().len() as u32;
+    let es = sim.ego().s;
+    st.ahead_of = sim.others().iter().filter(|m| m.s < es).count() as u32;
+    st.n_others = sim.others().len() as u32;
     st
 }
 
 /// Runs trial `i` alone (the same numbers as inside [`run_validity`]).
 pub fn validity_trial(cfg: &ValidityConfig, seed: u64, i: u64) -> Result<TrialStats> {
     cfg.validate()?;
-    let mut runner = Runner::new(cfg.scenario.clone(), cfg.scenario.filter, cfg.fallback, 0)?;
-    Ok(run_trial_in(&mut runner, cfg, seed, i, |_, _| {}))
+    let mut sim = Simulator::new(cfg.scenario.clone(), 0)?;
+    Ok(run_trial_in(&mut sim, cfg, seed, i, |_, _| {}))
 }
 
 /// Runs trials `0..trials`, in parallel. `progress(n)` is called after each chunk with the number
@@ -383,7 +242,7 @@ pub fn run_validity(
 ) -> Result<Vec<TrialStats>> {
     cfg.validate()?;
     // Build once to surface configuration errors before going parallel.
-    let proto = Runner::new(cfg.scenario.clone(), cfg.scenario.filter, cfg.fallback, 0)?;
+    let proto = Simulator::new(cfg.scenario.clone(), 0)?;
     let stop = std::sync::atomic::AtomicBool::new(false);
     let mut out = vec![TrialStats::default(); trials];
     out.par_chunks_mut(cfg.chunk)
@@ -392,14 +251,10 @@ pub fn run_validity(
             if stop.load(std::sync::atomic::Ordering::Relaxed) {
                 return;
             }
-            let mut runner = Runner {
-                sim: proto.sim.clone(),
-                outer: proto.outer.clone(),
-                agents: Vec::new(),
-            };
+            let mut sim = proto.clone();
             let base = (c * cfg.chunk) as u64;
             for (j, row) in rows.iter_mut().enumerate() {
-                *row = run_trial_in(&mut runner, cfg, seed, base + j as u64, |_, _| {});
+                *row = run_trial_in(&mut sim, cfg, seed, base + j as u64, |_, _| {});
             }
             if !progress(rows.len()) {
                 stop.store(true, std::sync::atomic::Ordering::Relaxed);
@@ -514,160 +369,25 @@ pub fn summarize(stats: &[TrialStats]) -> ValiditySummary {
     s
 }
 
-// ---------------------------------------------------------------------------------------------
-// Recorded rollouts
-
-/// One recorded rollout. Row 0 is the start (filter columns NaN / false); row k the state after
-/// step k. Per-vehicle columns are row-major, rows × n_others.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct Trace {
-    pub n_others: usize,
-    pub time: Vec<f64>,
-    pub ego_s: Vec<f64>,
-    pub ego_v: Vec<f64>,
-    pub others_s: Vec<f64>,
-    pub others_v: Vec<f64>,
-    pub distances: Vec<f64>,
-    pub u_nominal: Vec<f64>,
-    pub u: Vec<f64>,
-    pub alpha: Vec<f64>,
-    pub alpha_min: Vec<f64>,
-    pub feasible: Vec<bool>,
-    pub active: Vec<bool>,
-    pub alpha_dt_exceeds: Vec<bool>,
-    pub violation: Vec<bool>,
-    pub collision: Vec<bool>,
-}
-
-impl Trace {
-    pub fn len(&self) -> usize {
-        self.time.len()
-    }
-    pub fn is_empty(&self) -> bool {
-        self.time.is_empty()
-    }
-
-    fn push(&mut self, sim: &Simulator, rec: Option<&StepRecord>) {
-        self.time.push(sim.steps_done() as f64 * sim.dt());
-        self.ego_s.push(sim.ego().s);
-        self.ego_v.push(sim.ego().v);
-        self.others_s.extend(sim.others().iter().map(|m| m.s));
-        self.others_v.extend(sim.others().iter().map(|m| m.v));
-        self.distances.extend_from_slice(sim.distances());
-        let md = sim
-            .distances()
-            .iter()
-            .copied()
-            .fold(f64::INFINITY, f64::min);
-        let f = rec.map(|r| r.filter);
-        let nan = f64::NAN;
-        self.u_nominal.push(rec.map_or(nan, |r| r.u_nominal));
-        self.u.push(f.map_or(nan, |f| f.u));
-        self.alpha.push(f.map_or(nan, |f| f.alpha));
-        self.alpha_min.push(f.map_or(nan, |f| f.alpha_min));
-        self.feasible.push(!matches!(f, Some(s) if !s.feasible));
-        self.active.push(f.is_some_and(|f| f.active));
-        self.alpha_dt_exceeds
-            .push(f.is_some_and(|f| f.alpha_dt_exceeds));
-        self.violation.push(md < sim.scenario().filter.r_safe);
-        self.collision.push(md < sim.scenario().road.vehicle_length);
-    }
-}
-
-/// What [`run_trace`] runs: a scenario's fixed start (or its randomized start for `seed`), the
-/// filter `filter` (default: the scenario's), a constant ū (default: `ego.u_nominal`) and ᾱ
-/// (default: `filter.alpha`).
-#[derive(Debug, Clone)]
-pub struct TraceConfig {
-    pub scenario: Scenario,
-    pub filter: Option<FilterConfig>,
-    pub u_nominal: Option<f64>,
-    pub alpha_nominal: Option<f64>,
-    pub fallback: Fallback,
-    /// Steps to run (default: `scenario.steps`).
-    pub steps: Option<usize>,
-    /// Stop when the ego passes `road.merge_end` or collides (else run all steps).
-    pub stop_at_end: bool,
-    /// Stop at a collision (default): what follows has vehicles passing through each other.
-    pub stop_at_collision: bool,
-    pub seed: u64,
-}
-
-impl TraceConfig {
-    pub fn new(scenario: Scenario) -> Self {
-        TraceConfig {
-            scenario,
-            filter: None,
-            u_nominal: None,
-            alpha_nominal: None,
-            fallback: Fallback::LeastViolation,
-            steps: None,
-            stop_at_end: false,
-            stop_at_collision: true,
-            seed: 0,
-        }
-    }
-}
-
-pub fn run_trace(cfg: &TraceConfig) -> Result<Trace> {
-    let filter = cfg.filter.unwrap_or(cfg.scenario.filter);
-    let u_nom = cfg.u_nominal.unwrap_or(cfg.scenario.ego.u_nominal);
-    crate::error::check_finite("u_nominal", u_nom)?;
-    if let Some(a) = cfg.alpha_nominal {
-        crate::error::check_finite("alpha_nominal", a)?;
-        if a < 0.0 {
-            return Err(Error::param("alpha_nominal", a, "alpha_nominal >= 0"));
-        }
-    }
-    let mut runner = Runner::new(cfg.scenario.clone(), filter, cfg.fallback, cfg.seed)?;
-    let mut tr = Trace {
-        n_others: runner.sim.others().len(),
-        ..Trace::default()
-    };
-    tr.push(&runner.sim, None);
-    for _ in 0..cfg.steps.unwrap_or(cfg.scenario.steps) {
-        let rec = runner.step(u_nom, cfg.alpha_nominal);
-        tr.push(&runner.sim, Some(&rec));
-        if (cfg.stop_at_end && runner.finished(&rec)) || (cfg.stop_at_collision && rec.collision) {
-            break;
-        }
-    }
-    Ok(tr)
-}
-
 /// Replays trial `i` of a validity study step by step.
-pub fn validity_trace(cfg: &ValidityConfig, seed: u64, i: u64) -> Result<(TrialStats, Trace)> {
+pub fn validity_trace(cfg: &ValidityConfig, seed: u64, i: u64) -> Result<(TrialStats, Rollout)> {
     cfg.validate()?;
-    let mut runner = Runner::new(cfg.scenario.clone(), cfg.scenario.filter, cfg.fallback, 0)?;
-    let mut tr = Trace::default();
+    let mut sim = Simulator::new(cfg.scenario.clone(), 0)?;
     // Draw the start once to record row 0; `run_trial_in` draws the same start again.
-    setup_trial(&mut runner, cfg, seed, i);
-    tr.n_others = runner.sim.others().len();
-    tr.push(&runner.sim, None);
-    let stats = run_trial_in(&mut runner, cfg, seed, i, |sim, rec| {
-        tr.push(sim, Some(rec))
-    });
+    setup_trial(&mut sim, cfg, seed, i);
+    let mut tr = Rollout::start(&sim, cfg.scenario.steps);
+    let stats = run_trial_in(&mut sim, cfg, seed, i, |sim, rec| tr.push(sim, rec));
     Ok((stats, tr))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::scenario::RandomConfig;
+    use crate::filter::FilterMode;
+    use crate::world::scenario::RandomConfig;
 
     fn validity_scenario() -> Scenario {
         Scenario::named("validity").unwrap()
-    }
-
-    #[test]
-    fn trial_seeds_are_distinct_and_deterministic() {
-        let a: Vec<u64> = (0..1000).map(|i| trial_seed(7, i)).collect();
-        let mut b = a.clone();
-        b.sort_unstable();
-        b.dedup();
-        assert_eq!(b.len(), a.len());
-        assert_eq!(trial_seed(7, 3), a[3]);
-        assert_ne!(trial_seed(8, 2), trial_seed(7, 3));
     }
 
     #[test]
@@ -771,40 +491,5 @@ mod tests {
             .contains("alpha_range"));
         let rc = RandomConfig::default();
         assert!(rc.n_merging[0] >= 1);
-    }
-
-    #[test]
-    fn nominal_fallback_equals_library_filter_while_feasible() {
-        let mut tc = TraceConfig::new(Scenario::named("fixed_vs_adaptive").unwrap());
-        let mut f = tc.scenario.filter;
-        f.mode = FilterMode::Fixed;
-        tc.filter = Some(f);
-        let lv = run_trace(&tc).unwrap();
-        tc.fallback = Fallback::Nominal;
-        let nom = run_trace(&tc).unwrap();
-        let first_infeasible = lv.feasible.iter().position(|f| !f).unwrap();
-        assert_eq!(
-            lv.u[1..first_infeasible],
-            nom.u[1..first_infeasible],
-            "identical until the first infeasible step"
-        );
-    }
-
-    #[test]
-    fn fixed_alpha_with_one_vehicle_least_violation_matches_adaptive() {
-        // With one vehicle, the set at α* is the single bound the least-violation action picks.
-        let mut tc = TraceConfig::new(Scenario::named("fixed_vs_adaptive").unwrap());
-        let mut f = tc.scenario.filter;
-        f.mode = FilterMode::Fixed;
-        tc.filter = Some(f);
-        let fixed = run_trace(&tc).unwrap();
-        f.mode = FilterMode::Adaptive;
-        tc.filter = Some(f);
-        let adaptive = run_trace(&tc).unwrap();
-        assert!(fixed.feasible.iter().any(|f| !f));
-        assert!(adaptive.feasible.iter().all(|f| *f));
-        for (a, b) in fixed.u[1..].iter().zip(&adaptive.u[1..]) {
-            assert!((a - b).abs() < 1e-6, "{a} vs {b}");
-        }
     }
 }

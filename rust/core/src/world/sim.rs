@@ -5,19 +5,23 @@ use std::sync::Arc;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::cbf::Agent;
-use crate::driver::DriverKind;
+use super::driver::{self, DriverKind};
+use super::road::Road;
+use super::rollout::{Rollout, RolloutConfig};
+use super::scenario::{Scenario, VehicleConfig};
+use super::vehicle::Vehicle;
 use crate::error::{check_finite, Error, Result};
-use crate::filter::{FilterConfig, FilterInput, FilterStep, SafetyFilter};
+use crate::filter::{
+    check_alpha_nominal, Agent, FilterInput, FilterStep, Route, Routes, SafetyFilter,
+};
 use crate::names::{Fields, Value};
-use crate::road::Road;
-use crate::scenario::{Scenario, VehicleConfig};
-use crate::vehicle::Vehicle;
 
 thread_local! {
     /// Scratch for the world-frame agents handed to the filter: per thread rather than per env,
     /// so a batch of thousands of envs does not stream one such buffer each through the caches.
     static AGENTS: std::cell::RefCell<Vec<Agent>> = const { std::cell::RefCell::new(Vec::new()) };
+    /// Scratch for the other vehicles' routes, filled only for a rule that reads them.
+    static ROUTES: std::cell::RefCell<Vec<Route>> = const { std::cell::RefCell::new(Vec::new()) };
 }
 
 /// What one step did and where it left the world.
@@ -70,13 +74,11 @@ pub struct Simulator {
 }
 
 impl Simulator {
-    /// `filter` replaces the scenario's filter configuration when given.
-    pub fn new(mut scenario: Scenario, filter: Option<FilterConfig>, seed: u64) -> Result<Self> {
-        if let Some(f) = filter {
-            scenario.filter = f;
-        }
+    /// A simulator of `scenario` (validated here; its `filter` is the filter's configuration),
+    /// reset with `seed`.
+    pub fn new(scenario: Scenario, seed: u64) -> Result<Self> {
         scenario.validate()?;
-        let filter = SafetyFilter::new(scenario.filter)?;
+        let filter = SafetyFilter::from_valid(scenario.filter);
         let road = Road::new(scenario.road.ramp_angle_deg);
         let mut sim = Simulator {
             ego: Vehicle::ego(&scenario.ego),
@@ -239,18 +241,15 @@ impl Simulator {
             let a = match m.driver {
                 DriverKind::Constant => 0.0,
                 DriverKind::Idm => {
-                    // The nearest vehicle ahead on this vehicle's path, the ego included.
-                    let leader = std::iter::once(&self.ego)
-                        .chain(
-                            self.others
-                                .iter()
-                                .enumerate()
-                                .filter(|(j, _)| *j != i)
-                                .map(|(_, o)| o),
-                        )
-                        .filter(|o| o.s > m.s && Road::shares_path(m.lane, o.lane, o.s))
-                        .min_by(|a, b| a.s.total_cmp(&b.s))
-                        .map(|o| (o.s - m.s - len, o.v));
+                    // Every other vehicle is a candidate leader, the ego included.
+                    let candidates = std::iter::once(&self.ego).chain(
+                        self.others
+                            .iter()
+                            .enumerate()
+                            .filter(|(j, _)| *j != i)
+                            .map(|(_, o)| o),
+                    );
+                    let leader = driver::leader(m, candidates, len);
                     self.scenario.idm.accel(m.v, m.v_desired, leader)
                 }
             };
@@ -264,13 +263,7 @@ impl Simulator {
             return Err(Error::State("step() called before reset()".into()));
         }
         check_finite("u_nominal", u_nominal)?;
-        if let Some(a) = alpha_nominal {
-            check_finite("alpha_nominal", a)?;
-            if a < 0.0 {
-                return Err(Error::param("alpha_nominal", a, "alpha_nominal >= 0"));
-            }
-        }
-        Ok(())
+        check_alpha_nominal(alpha_nominal)
     }
 
     /// Advances one step with nominal acceleration ū (and optionally a nominal ᾱ for this step).
@@ -286,12 +279,28 @@ impl Simulator {
         let dir = self.ego.tangent(&self.road);
         let fs = AGENTS.with_borrow_mut(|agents| {
             self.fill_agents(agents, self.scenario.predict_others);
-            self.filter.filter(&FilterInput {
+            let input = FilterInput {
                 ego: &ego,
                 dir,
                 others: agents,
                 u_nominal,
                 alpha_nominal,
+                routes: None,
+            };
+            if !self.filter.wants_routes() {
+                return self.filter.filter(&input);
+            }
+            ROUTES.with_borrow_mut(|routes| {
+                routes.clear();
+                routes.extend(self.others.iter().map(|m| m.route(&self.road)));
+                let ego = self.ego.route(&self.road);
+                self.filter.filter(&FilterInput {
+                    routes: Some(Routes {
+                        ego,
+                        others: routes,
+                    }),
+                    ..input
+                })
             })
         });
         let (dt, tau) = (self.dt(), self.scenario.road.lane_keeping_tau);
@@ -332,19 +341,28 @@ impl Simulator {
         self.last
     }
 
-    /// Runs up to `steps` steps with ū from `policy` (called with the simulator before each
-    /// step), stopping at the first error the policy returns or a non-finite ū.
+    /// Whether a step ended the episode: a collision, or the ego past `road.merge_end`.
+    pub fn finished(&self, rec: &StepRecord) -> bool {
+        rec.collision || rec.ego_s >= self.scenario.road.merge_end
+    }
+
+    /// Runs up to `cfg.steps` steps with ū from `policy` (called with the simulator before each
+    /// step) and records them; stops at the first error the policy returns or a bad action, and
+    /// where `cfg` says.
     pub fn rollout<E: From<Error>>(
         &mut self,
         mut policy: impl FnMut(&Simulator) -> std::result::Result<f64, E>,
-        steps: usize,
-    ) -> std::result::Result<Trajectory, E> {
-        let mut tr = Trajectory::with_capacity(steps, self.others.len());
-        tr.push_state(self, None);
-        for _ in 0..steps {
+        cfg: &RolloutConfig,
+    ) -> std::result::Result<Rollout, E> {
+        let mut tr = Rollout::start(self, cfg.steps);
+        for _ in 0..cfg.steps {
             let u = policy(self)?;
-            let rec = self.step(u, None)?;
-            tr.push_state(self, Some(&rec));
+            let rec = self.step(u, cfg.alpha_nominal)?;
+            tr.push(self, &rec);
+            if (cfg.stop_at_end && self.finished(&rec)) || (cfg.stop_at_collision && rec.collision)
+            {
+                break;
+            }
         }
         Ok(tr)
     }
@@ -353,100 +371,11 @@ impl Simulator {
     pub fn scenario_u_nominal(&self) -> f64 {
         self.scenario.ego.u_nominal
     }
-}
 
-/// A recorded rollout: row k is the state after k steps (row 0 the start); filter columns hold the
-/// decision that led to the row (row 0: NaN).
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct Trajectory {
-    pub n_others: usize,
-    pub time: Vec<f64>,
-    /// Positions, (steps+1) × (1 + n_others) × 2, ego first.
-    pub positions: Vec<f64>,
-    /// Velocities, same layout.
-    pub velocities: Vec<f64>,
-    /// Distances ego–other, (steps+1) × n_others.
-    pub distances: Vec<f64>,
-    /// h after the step, (steps+1) × n_others.
-    pub h: Vec<f64>,
-    pub u_nominal: Vec<f64>,
-    pub u: Vec<f64>,
-    pub alpha: Vec<f64>,
-    pub alpha_min: Vec<f64>,
-    pub active: Vec<bool>,
-    pub feasible: Vec<bool>,
-    pub alpha_dt_exceeds: Vec<bool>,
-    pub collision: Vec<bool>,
-    pub violation: Vec<bool>,
-}
-
-impl Trajectory {
-    fn with_capacity(steps: usize, n_others: usize) -> Self {
-        Trajectory {
-            n_others,
-            ..Default::default()
-        }
-        .reserve(steps + 1)
-    }
-
-    fn reserve(mut self, n: usize) -> Self {
-        self.time.reserve(n);
-        self.positions.reserve(n * 2 * (1 + self.n_others));
-        self
-    }
-
-    pub fn len(&self) -> usize {
-        self.time.len()
-    }
-    pub fn is_empty(&self) -> bool {
-        self.time.is_empty()
-    }
-
-    fn push_state(&mut self, sim: &Simulator, rec: Option<&StepRecord>) {
-        let road = sim.road();
-        self.time.push(sim.steps_done() as f64 * sim.dt());
-        for v in std::iter::once(sim.ego()).chain(sim.others()) {
-            let p = v.position(road);
-            let vel = v.tangent(road) * v.v;
-            self.positions.extend([p.x, p.y]);
-            self.velocities.extend([vel.x, vel.y]);
-        }
-        let r2 = sim.scenario().filter.r_safe.powi(2);
-        self.distances.extend_from_slice(sim.distances());
-        self.h.extend(sim.distances().iter().map(|d| d * d - r2));
-        let nan = f64::NAN;
-        match rec {
-            Some(r) => {
-                self.u_nominal.push(r.u_nominal);
-                self.u.push(r.filter.u);
-                self.alpha.push(r.filter.alpha);
-                self.alpha_min.push(r.filter.alpha_min);
-                self.active.push(r.filter.active);
-                self.feasible.push(r.filter.feasible);
-                self.alpha_dt_exceeds.push(r.filter.alpha_dt_exceeds);
-                self.collision.push(r.collision);
-                self.violation.push(r.violation);
-            }
-            None => {
-                for col in [
-                    &mut self.u_nominal,
-                    &mut self.u,
-                    &mut self.alpha,
-                    &mut self.alpha_min,
-                ] {
-                    col.push(nan);
-                }
-                self.active.push(false);
-                self.feasible.push(true);
-                self.alpha_dt_exceeds.push(false);
-                let md = sim
-                    .distances()
-                    .iter()
-                    .copied()
-                    .fold(f64::INFINITY, f64::min);
-                self.collision.push(md < sim.scenario().road.vehicle_length);
-                self.violation.push(md < sim.scenario().filter.r_safe);
-            }
-        }
+    /// The predicted routes of the ego and of the other vehicles (as a rule that asks for
+    /// them gets them).
+    pub fn routes(&self) -> (Route, Vec<Route>) {
+        let others = self.others.iter().map(|m| m.route(&self.road)).collect();
+        (self.ego.route(&self.road), others)
     }
 }

@@ -3,9 +3,10 @@
 //! * 1-D (the paper's reduction): minimize (a − ū)² over an interval intersection, solved exactly.
 //! * The smallest feasible α over all constraints together, exactly (pairwise crossings).
 //! * The least-violation action when no α works: an exact minimax of lines on an interval.
-//! * n-D (the planar form): a box- and halfspace-constrained QP solved by Clarabel.
+//! * n-D (the planar form): a box- and halfspace-constrained QP solved by Clarabel, the planar
+//!   feasibility check, and the planar least violation (a Clarabel program).
 
-use crate::cbf::PairTerm;
+use super::cbf::{PairTerm, Vec2};
 
 /// Relative tolerance for calling an interval non-empty; absorbs rounding at α = α*.
 pub const REL_TOL: f64 = 1e-9;
@@ -366,4 +367,64 @@ pub fn solve_clarabel(p: &QpProblem) -> QpOutcome {
         }
     }
     outcome
+}
+
+/// Planar least violation: minimize s subject to (A_m·u − b_m)/w_m ≤ s and the box, with a tiny
+/// pull toward ū so that the minimizer is unique. Solved by Clarabel; ū clipped if it fails.
+pub fn planar_least_violation(
+    rows: &[[f64; 2]],
+    terms: &[PairTerm],
+    alpha: f64,
+    dt: f64,
+    lo: f64,
+    hi: f64,
+    u_nom: Vec2,
+) -> Vec2 {
+    use clarabel::algebra::CscMatrix;
+    use clarabel::solver::{
+        DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
+    };
+    let clipped = Vec2::new(u_nom.x.clamp(lo, hi), u_nom.y.clamp(lo, hi));
+    let reg = 1e-6;
+    let pm = CscMatrix::new(
+        3,
+        3,
+        vec![0, 1, 2, 2],
+        vec![0, 1],
+        vec![2.0 * reg, 2.0 * reg],
+    );
+    let q = [-2.0 * reg * u_nom.x, -2.0 * reg * u_nom.y, 1.0];
+    let mut dense: Vec<Vec<f64>> = Vec::new();
+    let mut b = Vec::new();
+    for (r, t) in rows.iter().zip(terms) {
+        let w = (2.0 * dt * t.dist).max(f64::MIN_POSITIVE);
+        dense.push(vec![r[0] / w, r[1] / w, -1.0]);
+        b.push(t.b(alpha) / w);
+    }
+    for i in 0..2 {
+        let mut up = vec![0.0; 3];
+        up[i] = 1.0;
+        dense.push(up);
+        b.push(hi);
+        let mut down = vec![0.0; 3];
+        down[i] = -1.0;
+        dense.push(down);
+        b.push(-lo);
+    }
+    let am = CscMatrix::from(&dense);
+    let cones = [SupportedConeT::NonnegativeConeT(b.len())];
+    let Ok(settings) = DefaultSettingsBuilder::default().verbose(false).build() else {
+        return clipped;
+    };
+    let Ok(mut solver) = DefaultSolver::new(&pm, &q, &am, &b, &cones, settings) else {
+        return clipped;
+    };
+    solver.solve();
+    match solver.solution.status {
+        SolverStatus::Solved | SolverStatus::AlmostSolved => {
+            let x = &solver.solution.x;
+            Vec2::new(x[0].clamp(lo, hi), x[1].clamp(lo, hi))
+        }
+        _ => clipped,
+    }
 }

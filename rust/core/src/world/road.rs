@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::cbf::Vec2;
+use crate::filter::{Route, Vec2};
 
 /// Which lane a vehicle follows. Both lanes share the main road for s ≥ 0.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -51,6 +51,23 @@ impl Road {
         self.tangent(lane, s) * s + self.normal(lane, s) * d
     }
 
+    /// The predicted route of a vehicle on `lane` at `s` with lateral offset `d`: from its
+    /// position along the lane's tangent, a ramp's bending onto the main road (+x) at the merge
+    /// point after −s metres.
+    pub fn route(&self, lane: Lane, s: f64, d: f64) -> Route {
+        let len = if lane == Lane::Ramp && s < 0.0 {
+            -s
+        } else {
+            f64::INFINITY
+        };
+        Route {
+            start: self.position(lane, s, d),
+            dir: self.tangent(lane, s),
+            len,
+            then: Vec2::x(),
+        }
+    }
+
     /// Whether a vehicle at `s_j` on `lane_j` is on the path ahead of one on `lane_i`: the same
     /// lane, or already on the shared main-road section.
     #[inline]
@@ -76,5 +93,24 @@ mod tests {
         );
         // The left normal of the main road points to +y.
         assert_eq!(road.position(Lane::Main, 3.0, 1.5), Vec2::new(3.0, 1.5));
+    }
+
+    #[test]
+    fn routes_follow_the_lanes() {
+        let road = Road::new(15.0);
+        // A ramp vehicle's route passes the lane's points: the merge point after −s metres, then
+        // the main road at the same path coordinate.
+        let r = road.route(Lane::Ramp, -30.0, 0.0);
+        assert_eq!(r.len, 30.0);
+        for sigma in [0.0, 12.0, 30.0, 45.0] {
+            let want = road.position(Lane::Ramp, -30.0 + sigma, 0.0);
+            assert!((r.at(sigma) - want).norm() < 1e-12, "{sigma}");
+        }
+        // Past the merge point, and on the main road, a route is straight along +x.
+        for lane in [Lane::Ramp, Lane::Main] {
+            let r = road.route(lane, 5.0, 0.5);
+            assert_eq!((r.len, r.dir), (f64::INFINITY, Vec2::x()));
+            assert_eq!(r.at(10.0), Vec2::new(15.0, 0.5));
+        }
     }
 }

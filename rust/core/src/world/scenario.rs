@@ -4,38 +4,38 @@
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::driver::{DriverKind, IdmParams};
+use super::driver::{DriverKind, IdmParams};
+use super::road::Lane;
 use crate::error::{check_cov, check_finite, Error, Result};
-use crate::filter::FilterConfig;
-use crate::road::Lane;
+use crate::filter::{FilterConfig, FilterOverrides};
 
 /// The scenarios shipped in `envs/`, by name.
 pub const EMBEDDED: &[(&str, &str)] = &[
-    ("default", include_str!("../../../envs/default.toml")),
-    ("random", include_str!("../../../envs/random.toml")),
+    ("default", include_str!("../../../../envs/default.toml")),
+    ("random", include_str!("../../../../envs/random.toml")),
     (
         "validity",
-        include_str!("../../../envs/paper/validity.toml"),
+        include_str!("../../../../envs/paper/validity.toml"),
     ),
     (
         "fixed_vs_adaptive",
-        include_str!("../../../envs/paper/fixed_vs_adaptive.toml"),
+        include_str!("../../../../envs/paper/fixed_vs_adaptive.toml"),
     ),
     (
         "alpha_behind",
-        include_str!("../../../envs/paper/alpha_behind.toml"),
+        include_str!("../../../../envs/paper/alpha_behind.toml"),
     ),
     (
         "alpha_ahead",
-        include_str!("../../../envs/paper/alpha_ahead.toml"),
+        include_str!("../../../../envs/paper/alpha_ahead.toml"),
     ),
     (
         "two_vehicles_case1",
-        include_str!("../../../envs/paper/two_vehicles_case1.toml"),
+        include_str!("../../../../envs/paper/two_vehicles_case1.toml"),
     ),
     (
         "two_vehicles_case2",
-        include_str!("../../../envs/paper/two_vehicles_case2.toml"),
+        include_str!("../../../../envs/paper/two_vehicles_case2.toml"),
     ),
 ];
 
@@ -231,6 +231,43 @@ impl Scenario {
         let s: Scenario = crate::error::deserialize("scenario", toml::Deserializer::new(text))?;
         s.validate()?;
         Ok(s)
+    }
+
+    /// Reads a TOML file and validates it; an error names the file and the field.
+    pub fn from_path(path: &std::path::Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| {
+            Error::param(
+                "scenario",
+                format!("{:?}", path.display().to_string()),
+                format!("a readable TOML file ({e})"),
+            )
+        })?;
+        Self::from_toml(&text).map_err(|e| match e {
+            Error::Parse { field, message } => Error::Parse {
+                field,
+                message: format!("{message} (in {})", path.display()),
+            },
+            other => other,
+        })
+    }
+
+    /// An embedded scenario by name, or a scenario file: `name_or_path` ending in `.toml` or
+    /// naming an existing file is read as a path.
+    pub fn load(name_or_path: &str) -> Result<Self> {
+        let path = std::path::Path::new(name_or_path);
+        if name_or_path.ends_with(".toml") || path.is_file() {
+            Self::from_path(path)
+        } else {
+            Self::named(name_or_path)
+        }
+    }
+
+    /// Layers filter overrides over the scenario's filter settings, the one place where a
+    /// scenario's filter changes. The result is validated (errors name the field); on an error
+    /// the scenario is unchanged.
+    pub fn override_filter(&mut self, overrides: &FilterOverrides) -> Result<()> {
+        self.filter = overrides.apply(self.filter)?;
+        Ok(())
     }
 
     /// An embedded scenario by name.

@@ -1,4 +1,4 @@
-//! Pairwise probabilistic CBF terms (the paper's Theorem 1, with the corrections of DESIGN.md).
+//! Pairwise probabilistic CBF terms (the paper's Theorem 1, with the corrections of docs/design.md).
 //!
 //! For the ego e and another vehicle m, with Δx = p_e − p_m, Δv = v_e − v_m − u_m·Δt,
 //! Δε ~ N(μ, S), μ = ε̂_e − ε̂_m, S = Σ_e + Σ_m and z = Φ⁻¹(η), the condition
@@ -11,27 +11,6 @@ use nalgebra::{Matrix2, Vector2};
 
 pub type Vec2 = Vector2<f64>;
 pub type Mat2 = Matrix2<f64>;
-
-crate::names::named_enum! {
-    /// Which factor multiplies the chance term z·√(ΔxᵀSΔx).
-    #[derive(Default)]
-    pub enum ChanceMode: "chance" {
-        /// k = 2: the condition holds with probability η (default).
-        #[default]
-        Exact = "exact",
-        /// k = 1, as printed in the paper: holds only with probability Φ(z/2).
-        Paper = "paper",
-    }
-}
-
-impl ChanceMode {
-    pub fn factor(self) -> f64 {
-        match self {
-            ChanceMode::Exact => 2.0,
-            ChanceMode::Paper => 1.0,
-        }
-    }
-}
 
 /// The state of one vehicle as the filter sees it (world frame).
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -2,6 +2,9 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::road::Road;
+use super::vehicle::Vehicle;
+
 /// The longitudinal model of a human-driven vehicle.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
@@ -63,6 +66,21 @@ impl IdmParams {
     }
 }
 
+/// The IDM's leader of `me`: the nearest of `candidates` ahead of it on its path (the same lane,
+/// or already on the shared main road), as (bumper gap, speed) for vehicles of length `length`.
+/// Of equally near ones, the first.
+pub fn leader<'a>(
+    me: &Vehicle,
+    candidates: impl IntoIterator<Item = &'a Vehicle>,
+    length: f64,
+) -> Option<(f64, f64)> {
+    candidates
+        .into_iter()
+        .filter(|o| o.s > me.s && Road::shares_path(me.lane, o.lane, o.s))
+        .min_by(|a, b| a.s.total_cmp(&b.s))
+        .map(|o| (o.s - me.s - length, o.v))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -76,5 +94,29 @@ mod tests {
         assert!(p.accel(20.0, 20.0, Some((5.0, 10.0))) < -1.0);
         // Far behind: nearly free.
         assert!(p.accel(10.0, 20.0, Some((500.0, 10.0))) > 0.9 * p.a_max * (1.0 - 0.5f64.powi(4)));
+    }
+
+    #[test]
+    fn the_leader_is_the_nearest_vehicle_ahead_on_the_path() {
+        use crate::world::road::Lane;
+        use crate::world::scenario::VehicleConfig;
+        let at = |lane, s, v| {
+            Vehicle::from_config(&VehicleConfig {
+                lane,
+                s,
+                v,
+                ..VehicleConfig::default()
+            })
+        };
+        let me = at(Lane::Ramp, -30.0, 20.0);
+        let others = [
+            at(Lane::Main, -20.0, 15.0), // main road before the merge point: not on the path
+            at(Lane::Ramp, -5.0, 18.0),  // on the ramp ahead
+            at(Lane::Main, 10.0, 25.0),  // on the shared main road, farther
+            at(Lane::Ramp, -40.0, 30.0), // behind
+        ];
+        assert_eq!(leader(&me, &others, 5.0), Some((20.0, 18.0)));
+        assert_eq!(leader(&me, &others[2..], 5.0), Some((35.0, 25.0)));
+        assert_eq!(leader(&me, [&others[0], &others[3]], 5.0), None);
     }
 }

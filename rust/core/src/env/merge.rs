@@ -1,0 +1,229 @@
+//! The RL environment on top of the simulator: the agent's action is the nominal acceleration ū
+//! (and optionally ᾱ); the built-in filter makes it safe. Reward and episode end live here, the
+//! observation in `observation.rs`, so that the single env and the Rust batch share one
+//! implementation.
+
+use super::config::{ActionMode, EnvConfig};
+use super::observation::observe;
+use crate::error::{Error, Result};
+use crate::filter::FilterStep;
+use crate::names::{Fields, Value};
+use crate::world::{Scenario, Simulator, StepRecord};
+
+/// Per-step information, the Gymnasium `info` dict (its keys: [`Fields::names`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct StepInfo {
+    pub u_nominal: f64,
+    /// The filter's decision (its info keys: [`FilterStep::visit_fields`]).
+    pub filter: FilterStep,
+    pub min_distance: f64,
+    /// 1.0 when a distance is below R_safe (the safety-gymnasium cost convention).
+    pub cost: f64,
+    pub collision: bool,
+    pub success: bool,
+}
+
+impl Fields for StepInfo {
+    fn visit(&self, f: &mut impl FnMut(&'static str, Value)) {
+        f("u_nominal", self.u_nominal.into());
+        self.filter.visit_fields(&mut |_, key, v| f(key, v));
+        f("min_distance", self.min_distance.into());
+        f("cost", self.cost.into());
+        f("collision", self.collision.into());
+        f("success", self.success.into());
+    }
+}
+
+/// The outcome of one env step.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Transition {
+    pub reward: f64,
+    pub terminated: bool,
+    pub truncated: bool,
+    pub info: StepInfo,
+}
+
+/// One merging env: a simulator plus observation, reward and episode logic.
+#[derive(Debug, Clone)]
+pub struct MergeEnv {
+    sim: Simulator,
+    cfg: EnvConfig,
+    prev_u: f64,
+    done: bool,
+    /// Scratch: indices of the other vehicles by distance.
+    order: Vec<usize>,
+}
+
+impl MergeEnv {
+    /// An env of `scenario` (its `filter` is the filter's configuration) and `cfg`, reset with
+    /// `seed`.
+    pub fn new(scenario: Scenario, cfg: EnvConfig, seed: u64) -> Result<Self> {
+        cfg.validate()?;
+        let sim = Simulator::new(scenario, seed)?;
+        Ok(MergeEnv {
+            sim,
+            cfg,
+            prev_u: 0.0,
+            done: false,
+            order: Vec::new(),
+        })
+    }
+
+    pub fn sim(&self) -> &Simulator {
+        &self.sim
+    }
+    pub fn config(&self) -> &EnvConfig {
+        &self.cfg
+    }
+    pub fn obs_dim(&self) -> usize {
+        self.cfg.obs_dim()
+    }
+    pub fn action_dim(&self) -> usize {
+        self.cfg.action.dim()
+    }
+    pub fn max_episode_steps(&self) -> usize {
+        self.sim.scenario().steps
+    }
+    /// Whether the current episode has ended (a new `reset` is due).
+    pub fn done(&self) -> bool {
+        self.done
+    }
+
+    /// Starts an episode and writes the first observation into `obs`.
+    pub fn reset(&mut self, seed: Option<u64>, obs: &mut [f32]) {
+        self.sim.reset(seed);
+        self.prev_u = 0.0;
+        self.done = false;
+        self.observe(obs);
+    }
+
+    /// Checks an action: right length, every element finite. Leaves the env untouched.
+    pub fn check_action(&self, action: &[f64]) -> Result<()> {
+        if action.len() != self.action_dim() {
+            return Err(Error::shape(
+                "action",
+                format!("({},)", action.len()),
+                format!("({},)", self.action_dim()),
+            ));
+        }
+        for (i, a) in action.iter().enumerate() {
+            if !a.is_finite() {
+                return Err(Error::param(format!("action[{i}]"), a, "a finite number"));
+            }
+        }
+        if !self.sim.started() {
+            return Err(Error::State("step() called before reset()".into()));
+        }
+        Ok(())
+    }
+
+    /// Maps an action in [-1, 1]ⁿ (clipped) to (ū, ᾱ).
+    pub fn decode_action(&self, action: &[f64]) -> (f64, Option<f64>) {
+        let f = &self.sim.scenario().filter;
+        let lin = |x: f64, lo: f64, hi: f64| lo + 0.5 * (x.clamp(-1.0, 1.0) + 1.0) * (hi - lo);
+        let u = lin(action[0], f.u_min, f.u_max);
+        let alpha = match self.cfg.action {
+            ActionMode::Accel => None,
+            ActionMode::AccelAlpha => Some(lin(
+                action[1],
+                self.cfg.alpha_range[0],
+                self.cfg.alpha_range[1],
+            )),
+        };
+        (u, alpha)
+    }
+
+    /// One step with a checked action; writes the next observation into `obs`.
+    pub fn step(&mut self, action: &[f64], obs: &mut [f32]) -> Result<Transition> {
+        self.check_action(action)?;
+        Ok(self.step_unchecked(action, obs))
+    }
+
+    pub fn step_unchecked(&mut self, action: &[f64], obs: &mut [f32]) -> Transition {
+        let (u_nom, alpha_nom) = self.decode_action(action);
+        let rec = self.sim.step_unchecked(u_nom, alpha_nom);
+        let success = !rec.collision && rec.ego_s >= self.sim.scenario().road.merge_end;
+        let terminated = rec.collision || success;
+        let truncated = !terminated
+            && self.cfg.time_limit
+            && self.sim.steps_done() >= self.sim.scenario().steps;
+        let reward = self.reward(&rec, success);
+        self.prev_u = rec.filter.u;
+        self.done = terminated || truncated;
+        self.observe(obs);
+        Transition {
+            reward,
+            terminated,
+            truncated,
+            info: info_of(&rec, success),
+        }
+    }
+
+    /// The observation of the current state (the table in `observation.rs`).
+    pub fn observe(&mut self, obs: &mut [f32]) {
+        observe(
+            &self.sim,
+            self.prev_u,
+            self.cfg.k_nearest,
+            &mut self.order,
+            obs,
+        );
+    }
+
+    fn reward(&self, rec: &StepRecord, success: bool) -> f64 {
+        let r = &self.cfg.reward;
+        let f = &self.sim.scenario().filter;
+        let u_scale = f.u_min.abs().max(f.u_max.abs());
+        let speed = 1.0 - (rec.ego_v - r.target_speed).abs() / r.target_speed;
+        let u = rec.filter.u / u_scale;
+        let jerk = (rec.filter.u - self.prev_u) / u_scale;
+        let intervention = (rec.filter.u - rec.u_nominal).abs() / u_scale;
+        let mut total = r.w_speed * speed
+            - r.w_accel * u * u
+            - r.w_jerk * jerk * jerk
+            - r.w_intervention * intervention;
+        if rec.collision {
+            total -= r.collision_penalty;
+        }
+        if success {
+            total += r.success_bonus;
+        }
+        total
+    }
+}
+
+fn info_of(rec: &StepRecord, success: bool) -> StepInfo {
+    StepInfo {
+        u_nominal: rec.u_nominal,
+        filter: rec.filter,
+        min_distance: rec.min_distance,
+        cost: if rec.violation { 1.0 } else { 0.0 },
+        collision: rec.collision,
+        success,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn info_keys_in_order() {
+        assert_eq!(
+            StepInfo::names(),
+            [
+                "u_nominal",
+                "u_safe",
+                "alpha",
+                "alpha_min",
+                "filter_active",
+                "feasible",
+                "alpha_dt_exceeds",
+                "min_distance",
+                "cost",
+                "collision",
+                "success"
+            ]
+        );
+    }
+}

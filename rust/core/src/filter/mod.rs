@@ -1,0 +1,25 @@
+//! The safety filter: takes the nominal acceleration ū and returns the minimally modified safe
+//! one (docs/design.md, "The filter").
+//!
+//! * [`cbf`]: the pairwise probabilistic CBF terms; [`qp`]: the exact 1-D programs, α*, least
+//!   violation, and the planar programs (Clarabel).
+//! * [`config`]: the settings; [`safety`]: the 1-D filter, which computes the shared terms and
+//!   hands the decision to the rule of its mode ([`modes`]: `none`, `fixed`, `paper`,
+//!   `adaptive`, one file each); [`planar`]: the planar form.
+//! * [`predict`]: predicted routes, for rules that look ahead.
+
+pub mod cbf;
+pub mod config;
+pub mod modes;
+pub mod planar;
+pub mod predict;
+pub mod qp;
+pub mod safety;
+
+pub use cbf::{Agent, Mat2, PairTerm, Vec2};
+pub use config::{ChanceMode, FilterConfig, FilterMode, FilterOverrides, InfeasibleMode};
+pub use modes::{Context, Rule};
+pub use predict::{Route, Routes};
+pub use safety::{
+    check_alpha_nominal, unit_direction, FilterInput, FilterStep, PlanarStep, SafetyFilter, Step,
+};

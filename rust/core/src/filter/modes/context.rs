@@ -1,0 +1,143 @@
+//! What every rule gets: the [`Context`] (what the filter computed at the state, and helpers),
+//! and the [`Rule`] trait.
+
+use crate::filter::cbf::{pair_term, Agent, PairTerm, Vec2};
+use crate::filter::config::{FilterConfig, InfeasibleMode};
+use crate::filter::predict::Route;
+use crate::filter::qp::{self, Interval};
+use crate::filter::safety::{FilterInput, FilterStep};
+
+/// A filter rule: decides the step from the context. A rule may hold state (it lives as long
+/// as its filter; [`Rule::reset`] starts an episode) and may call another rule (construct it,
+/// or keep one, and call its `decide` with the same context).
+pub trait Rule: Clone + std::fmt::Debug + Default {
+    /// Whether the rule reads `FilterInput::routes`; the simulator fills them only then.
+    const WANTS_ROUTES: bool = false;
+
+    /// The decision at the state of `ctx`. Build the step with [`Context::step`] (or
+    /// [`Context::cbf_qp`]), so that `active`, `alpha_min` and `alpha_dt_exceeds` mean the
+    /// same in every mode.
+    fn decide(&mut self, ctx: &Context<'_>) -> FilterStep;
+
+    /// Forgets the rule's state (`SafetyFilter::reset`, every episode start).
+    fn reset(&mut self) {
+        *self = Self::default();
+    }
+}
+
+/// What the filter computed at the state, shared by the rules.
+#[derive(Debug, Clone, Copy)]
+pub struct Context<'a> {
+    pub cfg: &'a FilterConfig,
+    /// k·Φ⁻¹(η).
+    pub kz: f64,
+    /// The call's input: the ego and its direction, the others, ū, the routes (if asked for).
+    pub input: &'a FilterInput<'a>,
+    /// The pairwise terms, one per other vehicle (in the order of `input.others`).
+    pub terms: &'a [PairTerm],
+    /// The effective bounds at the ego's speed (U_min/U_max and the speed limits over the step).
+    pub lo: f64,
+    pub hi: f64,
+    /// The exact smallest feasible α at this state over all vehicles together (+∞: none).
+    pub alpha_min: f64,
+    /// ᾱ of this call (the input's, else the configured one).
+    pub alpha_nominal: f64,
+}
+
+impl Context<'_> {
+    /// ū of this call.
+    #[inline]
+    pub fn u_nominal(&self) -> f64 {
+        self.input.u_nominal
+    }
+
+    /// ū clipped to the effective bounds (a step is `active` when its u differs from it).
+    #[inline]
+    pub fn clipped(&self) -> f64 {
+        self.input.u_nominal.clamp(self.lo, self.hi)
+    }
+
+    /// The constraint set at `alpha` within the effective bounds.
+    #[inline]
+    pub fn interval(&self, alpha: f64) -> Interval {
+        qp::feasible_interval(self.terms, alpha, self.lo, self.hi)
+    }
+
+    /// The deterministic least-violation action at `alpha` (no α works, or the set is empty).
+    pub fn least_violation(&self, alpha: f64) -> f64 {
+        qp::least_violation(
+            self.terms,
+            alpha,
+            self.cfg.dt,
+            self.lo,
+            self.hi,
+            self.input.u_nominal,
+        )
+    }
+
+    /// What the configuration applies when the set at `alpha` is empty: least violation, or
+    /// with `infeasible = "nominal"` ū clipped.
+    pub fn infeasible_action(&self, alpha: f64) -> f64 {
+        match self.cfg.infeasible {
+            InfeasibleMode::LeastViolation => self.least_violation(alpha),
+            InfeasibleMode::Nominal => self.clipped(),
+        }
+    }
+
+    /// The step that applies `u` at `alpha`, `feasible` as the rule judged it.
+    #[inline]
+    pub fn step(&self, u: f64, alpha: f64, feasible: bool) -> FilterStep {
+        FilterStep {
+            u,
+            alpha,
+            alpha_min: self.alpha_min,
+            active: u != self.clipped(),
+            feasible,
+            alpha_dt_exceeds: alpha * self.cfg.dt > 1.0,
+        }
+    }
+
+    /// The CBF-QP at `alpha`: ū projected onto the constraint set when it is non-empty, else
+    /// the infeasible action (the step flagged infeasible).
+    #[inline]
+    pub fn cbf_qp(&self, alpha: f64) -> FilterStep {
+        let set = self.interval(alpha);
+        if set.is_nonempty() {
+            let u = set.project(self.input.u_nominal).clamp(self.lo, self.hi);
+            self.step(u, alpha, true)
+        } else {
+            self.step(self.infeasible_action(alpha), alpha, false)
+        }
+    }
+
+    /// The pairwise term of an ego `e` moving along `dir` against `m`, with this filter's
+    /// Δt, R_safe and k·z (e.g. at a predicted state).
+    #[inline]
+    pub fn pair_term(&self, e: &Agent, dir: &Vec2, m: &Agent) -> PairTerm {
+        pair_term(e, dir, m, self.cfg.dt, self.cfg.r_safe, self.kz)
+    }
+
+    /// The ego's predicted route: the input's, else straight along its direction.
+    pub fn ego_route(&self) -> Route {
+        match &self.input.routes {
+            Some(r) => r.ego,
+            None => Route::straight(self.input.ego.pos, self.input.dir),
+        }
+    }
+
+    /// Other vehicle `i`'s predicted route: the input's, else straight along its velocity
+    /// (along the ego's direction when it stands still).
+    pub fn other_route(&self, i: usize) -> Route {
+        if let Some(r) = self.input.routes.as_ref().and_then(|r| r.others.get(i)) {
+            return *r;
+        }
+        let m = &self.input.others[i];
+        let speed = m.vel.norm();
+        let dir = if speed > 0.0 {
+            m.vel / speed
+        } else {
+            self.input.dir
+        };
+        Route::straight(m.pos, dir)
+    }
+}

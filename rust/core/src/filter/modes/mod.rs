@@ -1,0 +1,100 @@
+//! The filter's rules, one per mode: how α is chosen and what is applied. Each rule is a type in
+//! its own file implementing [`Rule`], deciding from the [`Context`] the filter computed at the
+//! state. The list at the bottom registers them: the enum [`FilterMode`] (names, `parse`, `ALL`),
+//! the rule state [`RuleState`] and the one dispatch are generated from it, in that order.
+//!
+//! A new mode is its file, one line in the list, and its tests.
+
+mod context;
+
+pub use context::{Context, Rule};
+
+use super::safety::FilterStep;
+
+/// Generates, from `Variant = "name" => module::Rule` lines: the modules, the enum `FilterMode`
+/// (a [`crate::names::named_enum!`]), and `RuleState`, a rule with its state per mode, whose
+/// methods are the one dispatch (a match, so static).
+macro_rules! modes {
+    ( $( $(#[$meta:meta])* $variant:ident = $name:literal => $module:ident :: $rule:ident ),+ $(,)? ) => {
+        $( mod $module; pub use $module::$rule; )+
+
+        crate::names::named_enum! {
+            /// How the filter decides (which rule runs): one per file in `filter/modes/`.
+            #[derive(Default)]
+            pub enum FilterMode: "mode" {
+                $( $(#[$meta])* $variant = $name ),+
+            }
+        }
+
+        /// The rule of a filter's mode, with its state.
+        #[derive(Debug, Clone)]
+        pub enum RuleState {
+            $( $variant($rule) ),+
+        }
+
+        impl RuleState {
+            /// The rule of `mode`, in its initial state.
+            pub fn new(mode: FilterMode) -> Self {
+                match mode {
+                    $( FilterMode::$variant => RuleState::$variant(<$rule>::default()) ),+
+                }
+            }
+
+            pub fn mode(&self) -> FilterMode {
+                match self {
+                    $( RuleState::$variant(_) => FilterMode::$variant ),+
+                }
+            }
+
+            #[inline]
+            pub fn decide(&mut self, ctx: &Context<'_>) -> FilterStep {
+                match self {
+                    $( RuleState::$variant(r) => r.decide(ctx) ),+
+                }
+            }
+
+            pub fn reset(&mut self) {
+                match self {
+                    $( RuleState::$variant(r) => r.reset() ),+
+                }
+            }
+
+            #[inline]
+            pub fn wants_routes(&self) -> bool {
+                match self {
+                    $( RuleState::$variant(_) => <$rule as Rule>::WANTS_ROUTES ),+
+                }
+            }
+        }
+    };
+}
+
+modes! {
+    /// ū clipped to the bounds: no safety; `feasible` (the set at ᾱ) is a diagnostic only.
+    None = "none" => none::Clip,
+    /// The traditional CBF: α = ᾱ.
+    Fixed = "fixed" => fixed::Fixed,
+    /// The paper's Algorithm 1 as printed: α for the next step from a forward-kinematics
+    /// prediction, per-vehicle α_feasible (stateful).
+    Paper = "paper" => paper::Paper,
+    /// The exact smallest feasible α* over all vehicles together, α = max(ᾱ, α*) (default).
+    #[default]
+    Adaptive = "adaptive" => adaptive::Adaptive,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn modes_in_core_order_and_their_rules() {
+        assert_eq!(FilterMode::NAMES, ["none", "fixed", "paper", "adaptive"]);
+        assert_eq!(FilterMode::default(), FilterMode::Adaptive);
+        for &m in FilterMode::ALL {
+            assert_eq!(FilterMode::parse(m.name()).unwrap(), m);
+            assert_eq!(RuleState::new(m).mode(), m);
+            // No rule of today reads routes: the simulator computes none.
+            assert!(!RuleState::new(m).wants_routes());
+        }
+    }
+}

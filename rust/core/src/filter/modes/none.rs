@@ -1,0 +1,15 @@
+//! Mode `none`: ū clipped to the bounds, no safety. `feasible` reports whether the set at ᾱ is
+//! non-empty (a diagnostic only).
+
+use super::{Context, Rule};
+use crate::filter::safety::FilterStep;
+
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Clip;
+
+impl Rule for Clip {
+    fn decide(&mut self, ctx: &Context<'_>) -> FilterStep {
+        let alpha = ctx.alpha_nominal;
+        ctx.step(ctx.clipped(), alpha, ctx.interval(alpha).is_nonempty())
+    }
+}

@@ -1,0 +1,53 @@
+//! Mode `paper`: the paper's Algorithm 1 as printed. The α applied at a step is
+//! max(ᾱ, the largest α_feasible predicted at the previous step); after deciding, the rule
+//! predicts the next state and keeps its α_feasible for the next step.
+
+use super::{Context, Rule};
+use crate::filter::safety::FilterStep;
+
+#[derive(Debug, Clone, Copy)]
+pub struct Paper {
+    /// The largest α_feasible that Algorithm 1 predicted for this step (−∞: none).
+    next_fea: f64,
+}
+
+impl Default for Paper {
+    fn default() -> Self {
+        Paper {
+            next_fea: f64::NEG_INFINITY,
+        }
+    }
+}
+
+impl Rule for Paper {
+    fn decide(&mut self, ctx: &Context<'_>) -> FilterStep {
+        // The prediction made at the previous step, against this step's ᾱ.
+        let step = ctx.cbf_qp(ctx.alpha_nominal.max(self.next_fea));
+        self.next_fea = predict_alpha(ctx, step.u);
+        step
+    }
+}
+
+/// Algorithm 1's prediction: the next state by forward kinematics (the ego with the applied u,
+/// the others with their known or predicted acceleration, zero by default; no noise), each
+/// vehicle's α_feasible there with the effective bounds at the predicted speed, and
+/// max_m α_feasible (−∞ without one). Vehicles with predicted h ≤ 0 have no boundary value and
+/// are skipped, as the paper does not treat them.
+fn predict_alpha(ctx: &Context<'_>, u: f64) -> f64 {
+    let (inp, dt) = (ctx.input, ctx.cfg.dt);
+    let mut ego = *inp.ego;
+    ego.vel += inp.dir * (u * dt);
+    ego.pos += ego.vel * dt;
+    let (lo, hi) = ctx.cfg.effective_bounds(ego.vel.dot(&inp.dir));
+    let mut next = f64::NEG_INFINITY;
+    for m in inp.others {
+        let mut mp = *m;
+        mp.vel += m.acc * dt;
+        mp.pos += mp.vel * dt;
+        let (fea, _) = ctx.pair_term(&ego, &inp.dir, &mp).boundary_alphas(lo, hi);
+        if fea.is_finite() {
+            next = next.max(fea);
+        }
+    }
+    next
+}

@@ -1,0 +1,96 @@
+//! Predicted routes: where each vehicle goes from its current position, for rules that look
+//! ahead. The simulator fills them from the road (a ramp vehicle's route bends onto the main
+//! road at the merge point); the standalone filter has none, and a rule then derives straight
+//! lines ([`super::Context::ego_route`], [`super::Context::other_route`]).
+
+use super::cbf::Vec2;
+
+/// A vehicle's predicted route from its current position: along `dir` for `len` metres (∞ for a straight lane), then along `then` (a ramp joining the main road). Points along it by path length σ ≥ 0.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Route {
+    pub start: Vec2,
+    pub dir: Vec2,
+    pub len: f64,
+    pub then: Vec2,
+}
+
+impl Route {
+    /// A straight route from `start` along the unit direction `dir`.
+    pub fn straight(start: Vec2, dir: Vec2) -> Self {
+        Route {
+            start,
+            dir,
+            len: f64::INFINITY,
+            then: dir,
+        }
+    }
+
+    /// The point at path length `sigma` along the route (σ < 0 extends the first leg backwards).
+    #[inline]
+    pub fn at(&self, sigma: f64) -> Vec2 {
+        if sigma <= self.len {
+            self.start + self.dir * sigma
+        } else {
+            self.start + self.dir * self.len + self.then * (sigma - self.len)
+        }
+    }
+}
+
+/// Routes of the ego and of each other vehicle (same order as `FilterInput::others`).
+#[derive(Debug, Clone, Copy)]
+pub struct Routes<'a> {
+    pub ego: Route,
+    pub others: &'a [Route],
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn close(a: Vec2, b: Vec2) {
+        assert!((a - b).norm() < 1e-12, "{a} vs {b}");
+    }
+
+    #[test]
+    fn a_straight_route_is_a_line() {
+        let r = Route::straight(Vec2::new(1.0, 2.0), Vec2::new(0.6, 0.8));
+        close(r.at(0.0), Vec2::new(1.0, 2.0));
+        close(r.at(10.0), Vec2::new(7.0, 10.0));
+        close(r.at(1e6), Vec2::new(1.0 + 6e5, 2.0 + 8e5));
+        assert_eq!(r.len, f64::INFINITY);
+    }
+
+    #[test]
+    fn a_ramp_route_bends_onto_the_main_road() {
+        // 20 m up a 30° ramp to the merge point at the origin, then along +x.
+        let th = 30f64.to_radians();
+        let dir = Vec2::new(th.cos(), th.sin());
+        let r = Route {
+            start: -dir * 20.0,
+            dir,
+            len: 20.0,
+            then: Vec2::x(),
+        };
+        close(r.at(0.0), -dir * 20.0);
+        close(r.at(5.0), -dir * 15.0);
+        close(r.at(20.0), Vec2::zeros());
+        close(r.at(27.5), Vec2::new(7.5, 0.0));
+        // Path length is preserved on both legs: the point moves by σ in total.
+        let (a, b) = (r.at(12.0), r.at(20.0));
+        assert!(((b - a).norm() - 8.0).abs() < 1e-12);
+        // Continuous at the bend.
+        assert!((r.at(20.0 - 1e-9) - r.at(20.0 + 1e-9)).norm() < 3e-9);
+    }
+
+    #[test]
+    fn a_route_of_length_zero_starts_on_its_second_leg() {
+        let r = Route {
+            start: Vec2::new(3.0, 0.0),
+            dir: Vec2::new(0.0, 1.0),
+            len: 0.0,
+            then: Vec2::x(),
+        };
+        close(r.at(0.0), Vec2::new(3.0, 0.0));
+        close(r.at(2.0), Vec2::new(5.0, 0.0));
+    }
+}

@@ -1,0 +1,237 @@
+//! The 1-D safety filter (the paper's reduction u_e = a·t_e): computes what every rule shares at
+//! the state (the pairwise terms, the effective bounds, α*) and hands the decision to the rule
+//! of its mode (`modes/`).
+
+use statrs::distribution::{ContinuousCDF, Normal};
+
+use super::cbf::{pair_term, Agent, PairTerm, Vec2};
+use super::config::FilterConfig;
+use super::modes::{Context, Rule, RuleState};
+use super::predict::Routes;
+use super::qp;
+use crate::error::{check_finite, Error, Result};
+use crate::names::{Fields, Value};
+
+/// One call's input: the ego (moving along the unit direction `dir`), the others, ū,
+/// optionally a per-call nominal ᾱ that overrides the configured one, and optionally the
+/// predicted routes of every vehicle (filled by the simulator when the rule asks for them,
+/// [`SafetyFilter::wants_routes`]; None otherwise, and a rule then derives straight lines).
+#[derive(Debug, Clone, Copy)]
+pub struct FilterInput<'a> {
+    pub ego: &'a Agent,
+    pub dir: Vec2,
+    pub others: &'a [Agent],
+    pub u_nominal: f64,
+    pub alpha_nominal: Option<f64>,
+    pub routes: Option<Routes<'a>>,
+}
+
+/// The outcome of one filter call, for an action `U`: f64 in the 1-D form ([`FilterStep`]),
+/// Vec2 in the planar form ([`PlanarStep`]). Per-vehicle terms are in [`SafetyFilter::terms`],
+/// the bounds used in [`SafetyFilter::bounds`].
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Step<U> {
+    /// The applied acceleration.
+    pub u: U,
+    /// The α used at this step.
+    pub alpha: f64,
+    /// The exact smallest feasible α at this state (+∞ when none exists).
+    pub alpha_min: f64,
+    /// `u` differs from ū clipped to the bounds.
+    pub active: bool,
+    /// The constraint set at `alpha` was non-empty (in `adaptive` mode also: α* < ∞).
+    pub feasible: bool,
+    /// α·Δt > 1: the continuous-time condition no longer implies discrete-time safety.
+    pub alpha_dt_exceeds: bool,
+}
+
+/// The outcome of one 1-D filter call.
+pub type FilterStep = Step<f64>;
+/// The outcome of one planar filter call.
+pub type PlanarStep = Step<Vec2>;
+
+impl<U> Step<U> {
+    /// The decision's fields but the action: `f(record key, info key, value)` each (see
+    /// [`FilterStep::visit_fields`]); the same in the 1-D and the planar form.
+    pub fn visit_decision(&self, f: &mut impl FnMut(&'static str, &'static str, Value)) {
+        f("alpha", "alpha", self.alpha.into());
+        f("alpha_min", "alpha_min", self.alpha_min.into());
+        f("active", "filter_active", self.active.into());
+        f("feasible", "feasible", self.feasible.into());
+        f(
+            "alpha_dt_exceeds",
+            "alpha_dt_exceeds",
+            self.alpha_dt_exceeds.into(),
+        );
+    }
+}
+
+impl FilterStep {
+    /// The one field list of a step: `f(record key, info key, value)` per field, where the record
+    /// key names it in simulator step records and rollouts and the info key in an env's `info`
+    /// dict. A field added here (in [`Step::visit_decision`]) reaches every such dict and column.
+    pub fn visit_fields(&self, f: &mut impl FnMut(&'static str, &'static str, Value)) {
+        f("u", "u_safe", self.u.into());
+        self.visit_decision(f);
+    }
+}
+
+impl Fields for FilterStep {
+    fn visit(&self, f: &mut impl FnMut(&'static str, Value)) {
+        self.visit_fields(&mut |key, _, v| f(key, v));
+    }
+}
+
+/// The safety filter: its configuration, the rule of its mode (with the rule's state), and the
+/// per-vehicle terms of the last call.
+#[derive(Debug, Clone)]
+pub struct SafetyFilter {
+    pub(super) cfg: FilterConfig,
+    /// k·Φ⁻¹(η).
+    pub(super) kz: f64,
+    rule: RuleState,
+    pub(super) terms: Vec<PairTerm>,
+    /// The bounds of the last call: (lo, hi).
+    pub(super) bounds: (f64, f64),
+}
+
+impl SafetyFilter {
+    pub fn new(cfg: FilterConfig) -> Result<Self> {
+        cfg.validate()?;
+        Ok(Self::from_valid(cfg))
+    }
+
+    /// A filter for a configuration already validated (a scenario's, by `Scenario::validate`).
+    pub(crate) fn from_valid(cfg: FilterConfig) -> Self {
+        let z = Normal::standard().inverse_cdf(cfg.eta);
+        SafetyFilter {
+            cfg,
+            kz: cfg.chance.factor() * z,
+            rule: RuleState::new(cfg.mode),
+            terms: Vec::new(),
+            bounds: (cfg.u_min, cfg.u_max),
+        }
+    }
+
+    pub fn config(&self) -> &FilterConfig {
+        &self.cfg
+    }
+
+    /// Forgets the rule's state (e.g. `paper` mode's α predicted for the next step).
+    pub fn reset(&mut self) {
+        self.rule.reset();
+    }
+
+    /// Whether the rule reads [`FilterInput::routes`]; the simulator fills them only then.
+    #[inline]
+    pub fn wants_routes(&self) -> bool {
+        self.rule.wants_routes()
+    }
+
+    /// The per-vehicle terms of the last call, in the order of `others`.
+    pub fn terms(&self) -> &[PairTerm] {
+        &self.terms
+    }
+
+    /// The bounds on the action of the last call: the effective bounds (1-D), or the per-axis
+    /// box [U_min, U_max] (planar). Before any call, the box.
+    pub fn bounds(&self) -> (f64, f64) {
+        self.bounds
+    }
+
+    /// The effective bounds on a for an ego at speed `v` ([`FilterConfig::effective_bounds`]).
+    pub fn effective_bounds(&self, v: f64) -> (f64, f64) {
+        self.cfg.effective_bounds(v)
+    }
+
+    pub(super) fn compute_terms(&mut self, ego: &Agent, dir: &Vec2, others: &[Agent]) {
+        let (dt, r, kz) = (self.cfg.dt, self.cfg.r_safe, self.kz);
+        self.terms.clear();
+        self.terms
+            .extend(others.iter().map(|m| pair_term(ego, dir, m, dt, r, kz)));
+    }
+
+    /// The exact smallest feasible α at a state, without filtering (no rule state is touched).
+    pub fn alpha_min_at(&mut self, ego: &Agent, dir: &Vec2, others: &[Agent]) -> f64 {
+        self.terms_and_alpha_min(ego, dir, others).0
+    }
+
+    /// Computes the terms and returns (α*, lo, hi) with the effective bounds it was found for.
+    fn terms_and_alpha_min(
+        &mut self,
+        ego: &Agent,
+        dir: &Vec2,
+        others: &[Agent],
+    ) -> (f64, f64, f64) {
+        self.compute_terms(ego, dir, others);
+        let (lo, hi) = self.cfg.effective_bounds(ego.vel.dot(dir));
+        (qp::alpha_min(&self.terms, lo, hi), lo, hi)
+    }
+
+    /// Filters ū (1-D, u_e = a·t_e): the rule of the configured mode decides, given what is
+    /// computed here. Inputs must be finite (the Python bindings check them): non-finite ones
+    /// never panic, but what comes out of them is meaningless.
+    pub fn filter(&mut self, inp: &FilterInput<'_>) -> FilterStep {
+        let at = self.prepare(inp);
+        let ctx = Self::context(&self.cfg, self.kz, &self.terms, inp, at);
+        self.rule.decide(&ctx)
+    }
+
+    /// Filters ū with `rule` in place of the mode's (the same shared computation, another
+    /// decision): a rule under development, before it is registered in `modes/`.
+    pub fn filter_with<R: Rule>(&mut self, rule: &mut R, inp: &FilterInput<'_>) -> FilterStep {
+        let at = self.prepare(inp);
+        rule.decide(&Self::context(&self.cfg, self.kz, &self.terms, inp, at))
+    }
+
+    /// The shared computation of a call: the terms, and (α*, lo, hi).
+    fn prepare(&mut self, inp: &FilterInput<'_>) -> (f64, f64, f64) {
+        let (alpha_min, lo, hi) = self.terms_and_alpha_min(inp.ego, &inp.dir, inp.others);
+        self.bounds = (lo, hi);
+        (alpha_min, lo, hi)
+    }
+
+    fn context<'a>(
+        cfg: &'a FilterConfig,
+        kz: f64,
+        terms: &'a [PairTerm],
+        input: &'a FilterInput<'a>,
+        (alpha_min, lo, hi): (f64, f64, f64),
+    ) -> Context<'a> {
+        Context {
+            cfg,
+            kz,
+            input,
+            terms,
+            lo,
+            hi,
+            alpha_min,
+            alpha_nominal: input.alpha_nominal.unwrap_or(cfg.alpha),
+        }
+    }
+}
+
+/// A nominal ᾱ given for one call: finite and ≥ 0.
+pub fn check_alpha_nominal(alpha: Option<f64>) -> Result<()> {
+    if let Some(a) = alpha {
+        check_finite("alpha_nominal", a)?;
+        if a < 0.0 {
+            return Err(Error::param("alpha_nominal", a, "alpha_nominal >= 0"));
+        }
+    }
+    Ok(())
+}
+
+/// The ego's direction of travel as the filter takes it (unit length); `field` names it.
+pub fn unit_direction(field: &str, dir: Vec2) -> Result<Vec2> {
+    let norm = dir.norm();
+    if norm.is_finite() && norm > 1e-12 {
+        Ok(dir / norm)
+    } else {
+        Err(Error::param(
+            field,
+            format!("[{}, {}]", dir.x, dir.y),
+            "a non-zero vector",
+        ))
+    }
+}

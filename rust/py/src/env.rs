@@ -1,0 +1,170 @@
+//! Bindings of `safemerge_core::env` (the single env): `MergeEnv`, the env's names and layouts,
+//! and the `gymnasium.make` keywords.
+
+use numpy::{PyArray1, PyArrayMethods};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyTuple};
+
+use crate::convert::{fields_dict, flat, from_py, names, scenario_from_py, to_py};
+use crate::error::py_err;
+use crate::sim::record_dict;
+use safemerge_core as smc;
+use smc::env::{self as env, ObsField};
+use smc::{EnvConfig, Fields, Scenario};
+
+/// The (scenario, filter overrides, env config) arguments of `MergeEnv` and `BatchEnv`, as the
+/// scenario with the overrides applied and the env configuration.
+pub fn env_parts(
+    scenario: &Bound<'_, PyAny>,
+    filter: Option<&Bound<'_, PyAny>>,
+    cfg: Option<&Bound<'_, PyAny>>,
+) -> PyResult<(Scenario, EnvConfig)> {
+    let mut scn = scenario_from_py(scenario)?;
+    if let Some(f) = filter {
+        scn.override_filter(&from_py("filter", f)?)
+            .map_err(py_err)?;
+    }
+    let cfg = match cfg {
+        Some(e) => from_py("env", e)?,
+        None => EnvConfig::default(),
+    };
+    Ok((scn, cfg))
+}
+
+/// A top-down RGB picture of a simulator, shape (H, W, 3), uint8.
+pub fn render_array<'py>(
+    py: Python<'py>,
+    sim: &smc::Simulator,
+) -> PyResult<Bound<'py, numpy::PyArray3<u8>>> {
+    use smc::render::{render, HEIGHT, WIDTH};
+    PyArray1::from_vec(py, render(sim)).reshape([HEIGHT as usize, WIDTH as usize, 3])
+}
+
+/// (obs, reward, terminated, truncated, info), Gymnasium's step tuple.
+type EnvStep<'py> = (
+    Bound<'py, PyArray1<f32>>,
+    f64,
+    bool,
+    bool,
+    Bound<'py, PyDict>,
+);
+
+/// One merging env (the core of the Gymnasium `Env`).
+#[pyclass(module = "safemerge._core", name = "MergeEnv")]
+pub struct PyMergeEnv {
+    inner: smc::MergeEnv,
+    obs: Vec<f32>,
+}
+
+#[pymethods]
+impl PyMergeEnv {
+    /// `filter`: dict of filter overrides (mode, alpha, eta, r_safe, chance, …) layered over the
+    /// scenario's; `env`: dict of EnvConfig fields (action, alpha_range, k_nearest, reward,
+    /// time_limit). `configs_from_keywords` makes both from `gymnasium.make` keywords.
+    #[new]
+    #[pyo3(signature = (scenario, filter=None, env=None, seed=0))]
+    fn new(
+        scenario: &Bound<'_, PyAny>,
+        filter: Option<&Bound<'_, PyAny>>,
+        env: Option<&Bound<'_, PyAny>>,
+        seed: u64,
+    ) -> PyResult<Self> {
+        let (scn, cfg) = env_parts(scenario, filter, env)?;
+        let inner = smc::MergeEnv::new(scn, cfg, seed).map_err(py_err)?;
+        let obs = vec![0.0; inner.obs_dim()];
+        Ok(PyMergeEnv { inner, obs })
+    }
+
+    #[pyo3(signature = (seed=None))]
+    fn reset<'py>(&mut self, py: Python<'py>, seed: Option<u64>) -> Bound<'py, PyArray1<f32>> {
+        self.inner.reset(seed, &mut self.obs);
+        PyArray1::from_slice(py, &self.obs)
+    }
+
+    /// Returns (obs, reward, terminated, truncated, info). A non-finite action raises and leaves
+    /// the env as it was.
+    fn step<'py>(&mut self, py: Python<'py>, action: &Bound<'py, PyAny>) -> PyResult<EnvStep<'py>> {
+        let a = flat("action", action)?;
+        let tr = self.inner.step(&a, &mut self.obs).map_err(py_err)?;
+        Ok((
+            PyArray1::from_slice(py, &self.obs),
+            tr.reward,
+            tr.terminated,
+            tr.truncated,
+            fields_dict(py, &tr.info)?,
+        ))
+    }
+
+    /// A top-down RGB picture of the current state, shape (H, W, 3), uint8.
+    fn render<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, numpy::PyArray3<u8>>> {
+        render_array(py, self.inner.sim())
+    }
+
+    /// The current state as a simulator record dict (positions, distances, …).
+    fn state<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        record_dict(py, self.inner.sim(), self.inner.sim().last())
+    }
+
+    #[getter]
+    fn obs_dim(&self) -> usize {
+        self.inner.obs_dim()
+    }
+    #[getter]
+    fn action_dim(&self) -> usize {
+        self.inner.action_dim()
+    }
+    #[getter]
+    fn max_episode_steps(&self) -> usize {
+        self.inner.max_episode_steps()
+    }
+    #[getter]
+    fn dt(&self) -> f64 {
+        self.inner.sim().dt()
+    }
+    #[getter]
+    fn alpha_range(&self) -> (f64, f64) {
+        let r = self.inner.config().alpha_range;
+        (r[0], r[1])
+    }
+    /// The filter settings in force, as a dict.
+    fn filter_config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        to_py(py, self.inner.sim().filter().config())
+    }
+}
+
+/// The keywords of `gymnasium.make("SafeMerge-v0", ...)` but `scenario` and `render_mode`
+/// (`FILTER_KEYWORDS` and `ENV_KEYWORDS`), as the (filter, env) dicts that `MergeEnv` and
+/// `BatchEnv` take. An absent or None keyword keeps its default; errors name the keyword.
+#[pyfunction]
+fn configs_from_keywords<'py>(
+    py: Python<'py>,
+    keywords: &Bound<'py, PyAny>,
+) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
+    let k: smc::Keywords = from_py("", keywords)?;
+    let (f, e) = k.configs().map_err(py_err)?;
+    Ok((to_py(py, &f)?, to_py(py, &e)?))
+}
+
+fn obs_fields<'py>(py: Python<'py>, fields: &[ObsField]) -> PyResult<Bound<'py, PyTuple>> {
+    PyTuple::new(py, fields.iter().map(|f| (f.name, f.description, f.scale)))
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyMergeEnv>()?;
+    m.add_function(wrap_pyfunction!(configs_from_keywords, m)?)?;
+    let py = m.py();
+    m.add("ACTION_MODES", names(py, smc::ActionMode::NAMES)?)?;
+    m.add("INFO_KEYS", names(py, &smc::StepInfo::names())?)?;
+    m.add("FILTER_KEYWORDS", names(py, &env::FILTER_KEYWORDS)?)?;
+    m.add("ENV_KEYWORDS", names(py, &env::ENV_KEYWORDS)?)?;
+    m.add("OBS_EGO_FIELDS", obs_fields(py, &env::OBS_EGO_FIELDS)?)?;
+    m.add(
+        "OBS_VEHICLE_FIELDS",
+        obs_fields(py, &env::OBS_VEHICLE_FIELDS)?,
+    )?;
+    m.add("POS_SCALE", env::POS_SCALE)?;
+    m.add("VEL_SCALE", env::VEL_SCALE)?;
+    m.add("LAT_SCALE", env::LAT_SCALE)?;
+    m.add("MAX_K_NEAREST", env::MAX_K_NEAREST)?;
+    Ok(())
+}
