@@ -153,7 +153,7 @@ fn agents(
 #[pymethods]
 impl PySafetyFilter {
     #[new]
-    #[pyo3(signature = (r_safe=8.0, eta=0.99, dt=0.1, u_min=-5.0, u_max=3.0, alpha=1.0, mode="adaptive", chance="exact", v_min=0.0, v_max=40.0, infeasible="least_violation"))]
+    #[pyo3(signature = (r_safe=8.0, eta=0.99, dt=0.1, u_min=-5.0, u_max=3.0, alpha=1.0, mode="adaptive", chance="exact", v_min=0.0, v_max=40.0, infeasible="least_violation", backup_horizon=12.0, backup_margin=0.5))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         r_safe: f64,
@@ -167,6 +167,8 @@ impl PySafetyFilter {
         v_min: f64,
         v_max: f64,
         infeasible: &str,
+        backup_horizon: f64,
+        backup_margin: f64,
     ) -> PyResult<Self> {
         let cfg = smc::FilterConfig {
             r_safe,
@@ -180,6 +182,8 @@ impl PySafetyFilter {
             v_min,
             v_max,
             infeasible: smc::InfeasibleMode::parse(infeasible).map_err(py_err)?,
+            backup_horizon,
+            backup_margin,
         };
         Ok(PySafetyFilter {
             inner: smc::SafetyFilter::new(cfg).map_err(py_err)?,

@@ -63,6 +63,10 @@ pub struct FilterConfig {
     pub v_max: f64,
     /// What is applied when the constraint set at α is empty (`least_violation`, `nominal`).
     pub infeasible: InfeasibleMode,
+    /// Mode `backup`, and the randomized scenarios' start rule: how far a backup maneuver must
+    /// stay valid (s) and the constant part of its distance margin (m).
+    pub backup_horizon: f64,
+    pub backup_margin: f64,
 }
 
 impl Default for FilterConfig {
@@ -79,6 +83,8 @@ impl Default for FilterConfig {
             v_min: 0.0,
             v_max: 40.0,
             infeasible: InfeasibleMode::LeastViolation,
+            backup_horizon: 12.0,
+            backup_margin: 0.5,
         }
     }
 }
@@ -95,6 +101,8 @@ impl FilterConfig {
             ("alpha", self.alpha),
             ("v_min", self.v_min),
             ("v_max", self.v_max),
+            ("backup_horizon", self.backup_horizon),
+            ("backup_margin", self.backup_margin),
         ] {
             check_finite(name, x)?;
         }
@@ -117,6 +125,20 @@ impl FilterConfig {
         if self.alpha < 0.0 {
             return Err(Error::param("alpha", self.alpha, "alpha >= 0"));
         }
+        if !(self.backup_horizon >= self.dt && self.backup_horizon <= 600.0) {
+            return Err(Error::param(
+                "backup_horizon",
+                self.backup_horizon,
+                format!("dt = {} <= backup_horizon <= 600", self.dt),
+            ));
+        }
+        if self.backup_margin < 0.0 {
+            return Err(Error::param(
+                "backup_margin",
+                self.backup_margin,
+                "backup_margin >= 0",
+            ));
+        }
         if self.v_min > self.v_max {
             return Err(Error::param(
                 "v_min",
@@ -125,6 +147,11 @@ impl FilterConfig {
             ));
         }
         Ok(())
+    }
+
+    /// The look-ahead window in steps: ⌈backup_horizon / Δt⌉.
+    pub fn backup_steps(&self) -> usize {
+        (self.backup_horizon / self.dt - 1e-9).ceil().max(1.0) as usize
     }
 
     /// The effective bounds on a for an ego at speed `v`: [U_min, U_max] intersected with
@@ -165,6 +192,10 @@ pub struct FilterOverrides {
     pub v_max: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub infeasible: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub backup_horizon: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub backup_margin: Option<f64>,
 }
 
 impl FilterOverrides {
@@ -184,6 +215,8 @@ impl FilterOverrides {
         set(&mut c.alpha, self.alpha);
         set(&mut c.v_min, self.v_min);
         set(&mut c.v_max, self.v_max);
+        set(&mut c.backup_horizon, self.backup_horizon);
+        set(&mut c.backup_margin, self.backup_margin);
         if let Some(m) = &self.mode {
             c.mode = FilterMode::parse(m)?;
         }

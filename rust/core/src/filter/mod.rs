@@ -6,10 +6,12 @@
 //! * [`config`]: the settings; [`safety`]: the 1-D filter, which computes the shared terms and
 //!   hands the decision to the rule of its mode ([`modes`]: `none`, `fixed`, `paper`,
 //!   `adaptive`, one file each); [`planar`]: the planar form.
-//! * [`predict`]: predicted routes, for rules that look ahead.
+//! * [`predict`]: predicted routes, for rules that look ahead; [`lookahead`]: backup maneuvers
+//!   and whether one stays valid (mode `backup`, and the randomized scenarios' start rule).
 
 pub mod cbf;
 pub mod config;
+pub mod lookahead;
 pub mod modes;
 pub mod planar;
 pub mod predict;

@@ -95,6 +95,7 @@ impl SafetyFilter {
             active: (u - clipped).norm() > 1e-7,
             feasible,
             alpha_dt_exceeds: alpha * dt > 1.0,
+            ..PlanarStep::default()
         })
     }
 }

@@ -36,6 +36,18 @@ impl Route {
     }
 }
 
+impl Route {
+    /// The direction of travel at path length `sigma` (the second leg's at and past the corner).
+    #[inline]
+    pub fn dir_at(&self, sigma: f64) -> Vec2 {
+        if sigma < self.len {
+            self.dir
+        } else {
+            self.then
+        }
+    }
+}
+
 /// Routes of the ego and of each other vehicle (same order as `FilterInput::others`).
 #[derive(Debug, Clone, Copy)]
 pub struct Routes<'a> {

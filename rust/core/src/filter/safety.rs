@@ -6,6 +6,7 @@ use statrs::distribution::{ContinuousCDF, Normal};
 
 use super::cbf::{pair_term, Agent, PairTerm, Vec2};
 use super::config::FilterConfig;
+use super::lookahead;
 use super::modes::{Context, Rule, RuleState};
 use super::predict::Routes;
 use super::qp;
@@ -29,7 +30,7 @@ pub struct FilterInput<'a> {
 /// The outcome of one filter call, for an action `U`: f64 in the 1-D form ([`FilterStep`]),
 /// Vec2 in the planar form ([`PlanarStep`]). Per-vehicle terms are in [`SafetyFilter::terms`],
 /// the bounds used in [`SafetyFilter::bounds`].
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Step<U> {
     /// The applied acceleration.
     pub u: U,
@@ -43,6 +44,29 @@ pub struct Step<U> {
     pub feasible: bool,
     /// α·Δt > 1: the continuous-time condition no longer implies discrete-time safety.
     pub alpha_dt_exceeds: bool,
+    /// Mode `backup`: the committed backup maneuver after this step (0 none,
+    /// 1 stop, 2 fastest, 3 + m follow vehicle m; [`super::lookahead::Backup::code`]), whether the first stage (the adaptive action)
+    /// was applied unchanged, and the smallest predicted distance along the applied plan (+∞ in
+    /// the other modes).
+    pub backup: i64,
+    pub backup_accepted: bool,
+    pub backup_min_distance: f64,
+}
+
+impl<U: Default> Default for Step<U> {
+    fn default() -> Self {
+        Step {
+            u: U::default(),
+            alpha: 0.0,
+            alpha_min: 0.0,
+            active: false,
+            feasible: false,
+            alpha_dt_exceeds: false,
+            backup: 0,
+            backup_accepted: false,
+            backup_min_distance: f64::INFINITY,
+        }
+    }
 }
 
 /// The outcome of one 1-D filter call.
@@ -62,6 +86,17 @@ impl<U> Step<U> {
             "alpha_dt_exceeds",
             "alpha_dt_exceeds",
             self.alpha_dt_exceeds.into(),
+        );
+        f("backup", "backup", self.backup.into());
+        f(
+            "backup_accepted",
+            "backup_accepted",
+            self.backup_accepted.into(),
+        );
+        f(
+            "backup_min_distance",
+            "backup_min_distance",
+            self.backup_min_distance.into(),
         );
     }
 }
@@ -93,6 +128,9 @@ pub struct SafetyFilter {
     pub(super) terms: Vec<PairTerm>,
     /// The bounds of the last call: (lo, hi).
     pub(super) bounds: (f64, f64),
+    /// Scratch of [`Self::backup_exists`].
+    tracks: Vec<lookahead::Track>,
+    scratch: lookahead::Scratch,
 }
 
 impl SafetyFilter {
@@ -110,6 +148,8 @@ impl SafetyFilter {
             rule: RuleState::new(cfg.mode),
             terms: Vec::new(),
             bounds: (cfg.u_min, cfg.u_max),
+            tracks: Vec::new(),
+            scratch: lookahead::Scratch::default(),
         }
     }
 
@@ -149,6 +189,25 @@ impl SafetyFilter {
         self.terms.clear();
         self.terms
             .extend(others.iter().map(|m| pair_term(ego, dir, m, dt, r, kz)));
+    }
+
+    /// Whether some backup maneuver is valid at the input's state by its own first action
+    /// (docs/design.md, "Look-ahead"): the randomized scenarios' start rule. No rule state is
+    /// touched.
+    pub fn backup_exists(&mut self, inp: &FilterInput<'_>) -> bool {
+        let z = self.kz / self.cfg.chance.factor();
+        let (ego, v) = lookahead::predict(inp, z, self.cfg.dt, &mut self.tracks);
+        let scene = lookahead::Scene {
+            ego,
+            v,
+            others: &self.tracks,
+        };
+        lookahead::backup_exists(
+            &lookahead::Check::of(&self.cfg),
+            &scene,
+            self.cfg.backup_steps(),
+            &mut self.scratch,
+        )
     }
 
     /// The exact smallest feasible α at a state, without filtering (no rule state is touched).

@@ -428,8 +428,10 @@ mod tests {
     }
 
     #[test]
-    fn adaptive_filter_passes_a_short_validity_study() {
-        let cfg = ValidityConfig::new(validity_scenario());
+    fn backup_filter_passes_a_short_validity_study_where_adaptive_does_not() {
+        let mut scn = validity_scenario();
+        scn.filter.mode = FilterMode::Backup;
+        let cfg = ValidityConfig::new(scn);
         let stats = run_validity(&cfg, 0, 300, &|_| true).unwrap();
         let s = summarize(&stats);
         assert_eq!(s.trials, 300);
@@ -439,15 +441,24 @@ mod tests {
         // ᾱ is drawn per trial within the range.
         assert!(stats.iter().all(|t| (0.1..1.0).contains(&t.alpha_nominal)));
         assert!(stats.iter().any(|t| t.alpha_nominal > 0.9));
-        // Far above the range the claim fails, and only while the filter was feasible
-        // (adaptive mode is infeasible only once some h <= 0).
+        // Far above the range too: the look-ahead does not depend on α.
         let wide = ValidityConfig {
             alpha_range: [5.0, 15.0],
             ..cfg.clone()
         };
         let s = summarize(&run_validity(&wide, 0, 300, &|_| true).unwrap());
+        assert_eq!((s.collisions, s.violation_trials), (0, 0), "{s:?}");
+        // The same starts under the one-step CBF: some start that has a way out is lost.
+        let mut one_step = cfg.clone();
+        one_step.scenario.filter.mode = FilterMode::Adaptive;
+        let s = summarize(&run_validity(&one_step, 0, 300, &|_| true).unwrap());
+        assert!(s.collisions > 0, "{s:?}");
+        let wide = ValidityConfig {
+            alpha_range: [5.0, 15.0],
+            ..one_step
+        };
+        let s = summarize(&run_validity(&wide, 0, 300, &|_| true).unwrap());
         assert!(s.violation_trials > 0);
-        assert_eq!(s.violations_after_infeasible, 0);
     }
 
     #[test]

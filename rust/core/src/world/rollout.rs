@@ -37,6 +37,9 @@ const START: FilterStep = FilterStep {
     active: false,
     feasible: true,
     alpha_dt_exceeds: false,
+    backup: 0,
+    backup_accepted: false,
+    backup_min_distance: f64::INFINITY,
 };
 
 /// A recorded rollout. Row 0 is the start, row k the state after step k. Per-vehicle columns

@@ -189,35 +189,28 @@ impl Simulator {
         self.distances.iter().copied().fold(f64::INFINITY, f64::min)
     }
 
-    /// A start is recoverable when every distance exceeds R_safe + one vehicle length, some α
-    /// makes the filter's constraint set non-empty, and along the path each vehicle can be kept
-    /// R_safe away in the direction the filter will push: a vehicle behind (path gap g > 0,
-    /// closing at w) is escaped at U_max, one ahead is yielded to at U_min, i.e.
-    /// |g| − length − max(w, 0)²/(2·|U|) ≥ R_safe.
+    /// A start is recoverable when some backup maneuver is valid at it (docs/design.md,
+    /// "Look-ahead"): the prediction and the check of mode `backup`, whatever the filter's mode.
     pub fn recoverable(&mut self) -> bool {
-        let f = self.scenario.filter;
-        let len = self.scenario.road.vehicle_length;
-        if self.distances.iter().any(|&d| d <= f.r_safe + len) {
-            return false;
-        }
-        let ego = self.ego;
-        let path_ok = self.others.iter().all(|m| {
-            let gap = ego.s - m.s;
-            let (closing, brake) = if gap >= 0.0 {
-                (m.v - ego.v, f.u_max)
-            } else {
-                (ego.v - m.v, -f.u_min)
-            };
-            gap.abs() - len - closing.max(0.0).powi(2) / (2.0 * brake) >= f.r_safe
-        });
-        if !path_ok {
-            return false;
-        }
         let ego = self.ego.agent(&self.road);
         let dir = self.ego.tangent(&self.road);
         AGENTS.with_borrow_mut(|agents| {
             self.fill_agents(agents, false);
-            self.filter.alpha_min_at(&ego, &dir, agents).is_finite()
+            ROUTES.with_borrow_mut(|routes| {
+                routes.clear();
+                routes.extend(self.others.iter().map(|m| m.route(&self.road)));
+                self.filter.backup_exists(&FilterInput {
+                    ego: &ego,
+                    dir,
+                    others: agents,
+                    u_nominal: 0.0,
+                    alpha_nominal: None,
+                    routes: Some(Routes {
+                        ego: self.ego.route(&self.road),
+                        others: routes,
+                    }),
+                })
+            })
         })
     }
 

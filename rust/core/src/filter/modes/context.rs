@@ -94,6 +94,7 @@ impl Context<'_> {
             active: u != self.clipped(),
             feasible,
             alpha_dt_exceeds: alpha * self.cfg.dt > 1.0,
+            ..FilterStep::default()
         }
     }
 

@@ -80,6 +80,9 @@ modes! {
     /// The exact smallest feasible α* over all vehicles together, α = max(ᾱ, α*) (default).
     #[default]
     Adaptive = "adaptive" => adaptive::Adaptive,
+    /// The adaptive action, applied only if a backup maneuver stays valid after it over the
+    /// look-ahead window, else the closest action that keeps one (stateful).
+    Backup = "backup" => backup::Backup,
 }
 
 #[cfg(test)]
@@ -88,13 +91,16 @@ mod tests {
 
     #[test]
     fn modes_in_core_order_and_their_rules() {
-        assert_eq!(FilterMode::NAMES, ["none", "fixed", "paper", "adaptive"]);
+        assert_eq!(
+            FilterMode::NAMES,
+            ["none", "fixed", "paper", "adaptive", "backup"]
+        );
         assert_eq!(FilterMode::default(), FilterMode::Adaptive);
         for &m in FilterMode::ALL {
             assert_eq!(FilterMode::parse(m.name()).unwrap(), m);
             assert_eq!(RuleState::new(m).mode(), m);
-            // No rule of today reads routes: the simulator computes none.
-            assert!(!RuleState::new(m).wants_routes());
+            // Only the look-ahead reads routes: the simulator computes none for the others.
+            assert_eq!(RuleState::new(m).wants_routes(), m == FilterMode::Backup);
         }
     }
 }

@@ -1,0 +1,45 @@
+//! Mode `backup`: the adaptive-α action, applied only if some backup maneuver stays valid after
+//! it over the look-ahead window; otherwise the action closest to it that keeps one
+//! (docs/design.md, "Look-ahead"; the prediction and the check are in `filter/lookahead.rs`).
+
+use super::{Adaptive, Context, Rule};
+use crate::filter::lookahead::{self, Check, Lookahead, Scene, Track};
+use crate::filter::safety::FilterStep;
+
+#[derive(Debug, Clone, Default)]
+pub struct Backup {
+    /// The committed backup and the look-ahead's buffers.
+    look: Lookahead,
+    tracks: Vec<Track>,
+}
+
+impl Rule for Backup {
+    const WANTS_ROUTES: bool = true;
+
+    fn decide(&mut self, ctx: &Context<'_>) -> FilterStep {
+        let first = Adaptive.decide(ctx);
+        let z = ctx.kz / ctx.cfg.chance.factor();
+        let (ego, v) = lookahead::predict(ctx.input, z, ctx.cfg.dt, &mut self.tracks);
+        let scene = Scene {
+            ego,
+            v,
+            others: &self.tracks,
+        };
+        let d = self
+            .look
+            .decide(&Check::of(ctx.cfg), &scene, first.u, ctx.cfg.backup_steps());
+        FilterStep {
+            u: d.u,
+            active: d.u != ctx.clipped(),
+            feasible: d.valid,
+            backup: d.backup.map_or(0, |b| b.code()),
+            backup_accepted: d.accepted,
+            backup_min_distance: d.min_distance,
+            ..first
+        }
+    }
+
+    fn reset(&mut self) {
+        self.look.reset();
+    }
+}

@@ -1,0 +1,389 @@
+//! The look-ahead of mode `backup` (docs/design.md, "Look-ahead"): the plan check against a
+//! brute-force rollout, the closed-form tail against a fine grid, one interval of valid first
+//! actions per backup, recursive feasibility without noise, the noise margin by Monte Carlo, and
+//! a hand-built squeeze.
+
+use proptest::prelude::*;
+use safemerge_core::filter::lookahead::*;
+use safemerge_core::{Route, Vec2};
+
+const DT: f64 = 0.1;
+const WINDOW: usize = 150;
+
+fn lim() -> Limits {
+    Limits {
+        dt: DT,
+        u_min: -5.0,
+        u_max: 3.0,
+        v_min: 0.0,
+        v_max: 40.0,
+    }
+}
+fn chk() -> Check {
+    Check {
+        limits: lim(),
+        r_safe: 8.0,
+        margin: 0.3,
+    }
+}
+
+/// A tiny noise-free copy of the simulator's geometry: main road along +x, ramp from below at 15°.
+#[derive(Clone, Copy, Debug)]
+struct Car {
+    ramp: bool,
+    s: f64,
+    v: f64,
+}
+
+fn ramp_dir() -> Vec2 {
+    let th = 15f64.to_radians();
+    Vec2::new(th.cos(), th.sin())
+}
+fn pos(c: &Car) -> Vec2 {
+    if c.ramp && c.s < 0.0 {
+        ramp_dir() * c.s
+    } else {
+        Vec2::new(c.s, 0.0)
+    }
+}
+fn route(c: &Car) -> Route {
+    if c.ramp && c.s < 0.0 {
+        Route {
+            start: pos(c),
+            dir: ramp_dir(),
+            len: -c.s,
+            then: Vec2::x(),
+        }
+    } else {
+        Route::straight(pos(c), Vec2::x())
+    }
+}
+fn tracks(others: &[Car], spread: f64) -> Vec<Track> {
+    others
+        .iter()
+        .map(|c| Track {
+            route: route(c),
+            v: c.v,
+            a: 0.0,
+            spread,
+            drift: 0.0,
+        })
+        .collect()
+}
+fn scene<'a>(ego: &Car, tr: &'a [Track]) -> Scene<'a> {
+    Scene {
+        ego: route(ego),
+        v: ego.v,
+        others: tr,
+    }
+}
+/// One noise-free step of the simulator: the ego with `u`, the others at constant speed.
+fn step(ego: &mut Car, others: &mut [Car], u: f64) {
+    let l = lim();
+    ego.v = (ego.v + u * DT).clamp(l.v_min.min(ego.v), l.v_max.max(ego.v));
+    ego.s += ego.v * DT;
+    for c in others {
+        c.s += c.v * DT;
+    }
+}
+
+#[test]
+fn route_turns_at_its_corner() {
+    let c = Car {
+        ramp: true,
+        s: -10.0,
+        v: 20.0,
+    };
+    let r = route(&c);
+    assert!((r.at(10.0) - Vec2::zeros()).norm() < 1e-12);
+    assert!((r.at(13.0) - Vec2::new(3.0, 0.0)).norm() < 1e-12);
+    assert!((r.at(4.0) - ramp_dir() * -6.0).norm() < 1e-12);
+}
+
+/// Brute force of the definition: every step sampled, the tail on a fine grid.
+fn brute(chk: &Check, sc: &Scene<'_>, u: f64, target: f64, window: usize, sub: usize) -> f64 {
+    let l = chk.limits;
+    let (mut v, mut s) = (sc.v, 0.0);
+    let mut sm: Vec<f64> = vec![0.0; sc.others.len()];
+    let mut clearance = f64::INFINITY;
+    let mut steady_at = None;
+    let mut a = u;
+    for k in 1..=window {
+        v = (v + a * l.dt).clamp(l.v_min.min(v), l.v_max.max(v));
+        s += v * l.dt;
+        for (m, t) in sc.others.iter().enumerate() {
+            sm[m] += t.v * l.dt;
+        }
+        if steady_at.is_none() {
+            for (m, t) in sc.others.iter().enumerate() {
+                let d = (sc.ego.at(s) - t.route.at(sm[m])).norm();
+                clearance =
+                    clearance.min(d - chk.r_safe - chk.margin - t.spread * (k as f64).sqrt());
+            }
+        }
+        a = ((target - v) / l.dt).clamp(l.bounds(v).0, l.bounds(v).1);
+        if steady_at.is_none() && k < window && ((v - target).abs() <= 1e-9 || a == 0.0) {
+            steady_at = Some((k, s, v, sm.clone()));
+        }
+    }
+    if let Some((k, s0, v0, sm0)) = steady_at {
+        let n = (window - k) * sub;
+        for j in 0..=n {
+            let t = j as f64 * l.dt / sub as f64;
+            for (m, tr) in sc.others.iter().enumerate() {
+                let d = (sc.ego.at(s0 + v0 * t) - tr.route.at(sm0[m] + tr.v * t)).norm();
+                let c = chk.margin + tr.spread * (window as f64).sqrt();
+                clearance = clearance.min(d - chk.r_safe - c);
+            }
+        }
+    }
+    clearance
+}
+
+fn car() -> impl Strategy<Value = Car> {
+    (any::<bool>(), -120.0..60.0f64, 0.0..35.0f64).prop_map(|(ramp, s, v)| Car { ramp, s, v })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 400, ..ProptestConfig::default() })]
+
+    #[test]
+    fn tail_minimum_matches_a_fine_grid(a in car(), b in car(), dur in 0.1..20.0f64) {
+        let (ra, rb) = (route(&a), route(&b));
+        let got = tail_min_distance(&ra, 0.0, a.v, &rb, 0.0, b.v, dur);
+        let n = 20_000;
+        let grid = (0..=n).map(|j| {
+            let t = dur * j as f64 / n as f64;
+            (ra.at(a.v * t) - rb.at(b.v * t)).norm()
+        }).fold(f64::INFINITY, f64::min);
+        // The closed form is the exact minimum: never above the grid, and the grid's spacing
+        // (relative speed ≤ 70 m/s) bounds how far below it can be.
+        prop_assert!(got <= grid + 1e-9, "closed form {got} above grid {grid}");
+        prop_assert!(got >= grid - 70.0 * dur / n as f64, "closed form {got} far below grid {grid}");
+    }
+
+    #[test]
+    fn plan_check_matches_brute_force(ego in car(), others in prop::collection::vec(car(), 1..4),
+                                      frac in 0.0..1.0f64, which in 0usize..6, window in 1usize..150) {
+        let tr = tracks(&others, 0.05);
+        let sc = scene(&ego, &tr);
+        let l = lim();
+        let (lo, hi) = l.bounds(ego.v);
+        let u = lo + frac * (hi - lo);
+        let target = match which { 0 => l.v_min, 1 => l.v_max, k => others[(k - 2) % others.len()].v };
+        let mut scratch = Scratch::default();
+        let got = check_plan(&chk(), &sc, u, target, Window::fresh(window), &mut scratch);
+        let clearance = brute(&chk(), &sc, u, target, window, 50);
+        // The grid samples the tail every 2 ms: relative speed ≤ 75 m/s moves 0.075 m between samples.
+        if got.valid {
+            prop_assert!(clearance >= -1e-9, "check says valid, brute force clearance {clearance}");
+        } else {
+            prop_assert!(clearance < 0.08, "check says invalid, brute force clearance {clearance}");
+        }
+    }
+
+    /// The bisection relies on it: for each backup, the first actions after which it is valid
+    /// form one interval.
+    #[test]
+    fn valid_first_actions_form_one_interval(ego in car(), others in prop::collection::vec(car(), 1..4),
+                                             which in 0usize..6) {
+        let tr = tracks(&others, 0.05);
+        let sc = scene(&ego, &tr);
+        let l = lim();
+        let (lo, hi) = l.bounds(ego.v);
+        let target = match which { 0 => l.v_min, 1 => l.v_max, k => others[(k - 2) % others.len()].v };
+        let mut scratch = Scratch::default();
+        let n = 400;
+        let valid: Vec<bool> = (0..=n).map(|j| {
+            let u = lo + (hi - lo) * j as f64 / n as f64;
+            check_plan(&chk(), &sc, u, target, Window::fresh(80), &mut scratch).valid
+        }).collect();
+        let runs_of_valid = valid.windows(2).filter(|w| !w[0] && w[1]).count() + usize::from(valid[0]);
+        prop_assert!(runs_of_valid <= 1, "valid set {}",
+            valid.iter().map(|&b| if b { '1' } else { '0' }).collect::<String>());
+    }
+}
+
+/// A squeeze: a slower lead ahead, a faster ramp vehicle from behind. Going on at speed or
+/// following either is not a way out; braking early to let the ramp vehicle in is.
+#[test]
+fn squeeze_keeps_the_stop_backup_until_it_is_needed() {
+    let ego = Car {
+        ramp: false,
+        s: -70.0,
+        v: 22.0,
+    };
+    let others = [
+        Car {
+            ramp: false,
+            s: -30.0,
+            v: 18.0,
+        },
+        Car {
+            ramp: true,
+            s: -85.0,
+            v: 25.0,
+        },
+    ];
+    let tr = tracks(&others, 0.05);
+    let sc = scene(&ego, &tr);
+    let mut scratch = Scratch::default();
+    let c = chk();
+    let valid = |target: f64, s: &mut Scratch| {
+        check_plan(
+            &c,
+            &sc,
+            lim().toward(ego.v, target),
+            target,
+            Window::fresh(80),
+            s,
+        )
+        .valid
+    };
+    assert!(!valid(40.0, &mut scratch), "fastest drives into the lead");
+    assert!(
+        valid(0.0, &mut scratch),
+        "stopping early lets the ramp vehicle in"
+    );
+    assert!(backup_exists(&c, &sc, 80, &mut scratch));
+    // Full throttle now and every step: the look-ahead overrides it before the way out is gone.
+    let (mut e, mut o) = (ego, others);
+    let mut la = Lookahead::default();
+    let mut min_d = f64::INFINITY;
+    for _ in 0..200 {
+        let tr = tracks(&o, 0.05);
+        let d = la.decide(&c, &scene(&e, &tr), lim().bounds(e.v).1, 80);
+        assert!(d.valid);
+        step(&mut e, &mut o, d.u);
+        for m in &o {
+            min_d = min_d.min((pos(&e) - pos(m)).norm());
+        }
+    }
+    assert!(min_d >= 8.0, "min distance {min_d}");
+}
+
+/// Random merges around the ego: ramp vehicles and a lead close enough to interact.
+fn random_world(rng: &mut impl rand::Rng) -> (Car, Vec<Car>) {
+    let ego = Car {
+        ramp: false,
+        s: rng.random_range(-90.0..-30.0),
+        v: rng.random_range(12.0..28.0),
+    };
+    let n = rng.random_range(1..=3);
+    let mut others = Vec::new();
+    let mut s = rng.random_range(-90.0..-20.0);
+    for _ in 0..n {
+        others.push(Car {
+            ramp: true,
+            s,
+            v: rng.random_range(14.0..28.0),
+        });
+        s -= rng.random_range(12.0..40.0);
+    }
+    if rng.random_bool(0.5) {
+        others.push(Car {
+            ramp: false,
+            s: ego.s + rng.random_range(20.0..60.0),
+            v: rng.random_range(12.0..26.0),
+        });
+    }
+    (ego, others)
+}
+
+/// Noise-free, once a backup is valid the filter always keeps one, whatever the first stage
+/// proposes (random actions in the bounds, and full throttle or full braking for a while).
+#[test]
+fn recursively_feasible_without_noise() {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let c = chk();
+    let (mut episodes, mut rejected, mut followed_anchor) = (0, 0, 0);
+    for _ in 0..3000 {
+        let (mut ego, mut others) = random_world(&mut rng);
+        let mut la = Lookahead::default();
+        let mut had_backup = false;
+        let style = rng.random_range(0..3);
+        // A window's worth of steps: a plan is promised for that long after its last fresh check
+        // (beyond it, two humans that never react, one faster behind and one slower ahead,
+        // squeeze any controller).
+        for _ in 0..WINDOW {
+            let tr = tracks(&others, 0.05);
+            let sc = scene(&ego, &tr);
+            let (lo, hi) = c.limits.bounds(ego.v);
+            let u0 = match style {
+                0 => rng.random_range(lo..=hi),
+                1 => hi,
+                _ => lo,
+            };
+            let d = la.decide(&c, &sc, u0, WINDOW);
+            if had_backup {
+                assert!(d.valid, "lost the backup at {ego:?} {others:?}: {d:?}");
+            }
+            had_backup |= d.valid;
+            rejected += usize::from(d.valid && !d.accepted);
+            followed_anchor += usize::from(d.valid && !d.accepted && d.u != u0);
+            assert!(d.u >= lo - 1e-12 && d.u <= hi + 1e-12);
+            step(&mut ego, &mut others, d.u);
+        }
+        episodes += usize::from(had_backup);
+    }
+    // The test means something only if the look-ahead had to override the proposals often.
+    assert!(
+        episodes > 2500 && rejected > 1000 && followed_anchor > 1000,
+        "{episodes} {rejected} {followed_anchor}"
+    );
+}
+
+/// The margin's noise part: after k steps, the distance of a pair falls more than
+/// z·Δt·√(k·λ_max(S)) below its noise-free prediction with probability at most 1 − η.
+#[test]
+fn noise_margin_holds_with_probability_eta() {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, StandardNormal};
+    let eta: f64 = 0.99;
+    let z = 2.326_347_874_040_841; // Φ⁻¹(0.99)
+                                   // Ego noise 0.01·I, the other's anisotropic and correlated.
+    let s = nalgebra::Matrix2::new(0.01 + 0.09, 0.03, 0.03, 0.01 + 0.04);
+    let l = nalgebra::Cholesky::new(s).unwrap().l();
+    let g = spread(z, DT, &s);
+    let (trials, steps) = (100_000, 60);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let mut below = vec![0usize; steps + 1];
+    let mut ever = 0usize;
+    for _ in 0..trials {
+        // The ego overtakes a vehicle on a parallel line 9 m away: the line of centres turns.
+        let mut delta = Vec2::zeros();
+        let mut any = false;
+        for k in 1..=steps {
+            let xi = Vec2::new(
+                StandardNormal.sample(&mut rng),
+                StandardNormal.sample(&mut rng),
+            );
+            delta += l * xi * DT;
+            let t = k as f64 * DT;
+            let mean = Vec2::new(-6.0 + 4.0 * t, 9.0);
+            let fell = mean.norm() - (mean + delta).norm();
+            if fell > g * (k as f64).sqrt() {
+                below[k] += 1;
+                any = true;
+            }
+        }
+        ever += usize::from(any);
+    }
+    let p = 1.0 - eta;
+    let sigma = (p * (1.0 - p) / trials as f64).sqrt();
+    let mut worst = 0.0f64;
+    for (k, &n) in below.iter().enumerate().skip(1) {
+        let f = n as f64 / trials as f64;
+        assert!(f <= p + 4.0 * sigma, "step {k}: {f} above 1 - eta");
+        worst = worst.max(f);
+    }
+    // Not vacuous: where the line of centres turns through S's major axis (about t = 5.3 s) the
+    // bound is nearly tight.
+    assert!(worst >= 0.7 * p, "at most {worst}: the margin is loose");
+    // Over the whole window the union bound allows 60 %; the walk's steps are correlated, so
+    // far fewer trials ever go below (reported, not asserted beyond the union bound).
+    let f_ever = ever as f64 / trials as f64;
+    assert!(f_ever <= steps as f64 * p);
+    eprintln!("fell below the margin at some step: {f_ever}");
+}
