@@ -387,3 +387,54 @@ fn noise_margin_holds_with_probability_eta() {
     assert!(f_ever <= steps as f64 * p);
     eprintln!("fell below the margin at some step: {f_ever}");
 }
+
+/// The same squeeze in the simulator, through the filter: the one-step CBF holds both constraints
+/// until no action is left and collides; the look-ahead brakes in time and lets the ramp vehicle in.
+#[test]
+fn a_squeeze_adaptive_loses_and_backup_survives() {
+    use safemerge_core::{FilterMode, Scenario, Simulator};
+    let toml = r#"
+        steps = 300
+        [ego]
+        s = -70.0
+        v = 22.0
+        noise = { cov = [[0.0, 0.0], [0.0, 0.0]] }
+        [[vehicles]]
+        lane = "main"
+        s = -30.0
+        v = 18.0
+        noise = { cov = [[0.0, 0.0], [0.0, 0.0]] }
+        [[vehicles]]
+        lane = "ramp"
+        s = -85.0
+        v = 25.0
+        noise = { cov = [[0.0, 0.0], [0.0, 0.0]] }
+    "#;
+    let run = |mode: FilterMode, u_nominal: f64| {
+        let mut scn = Scenario::from_toml(toml).unwrap();
+        scn.filter.mode = mode;
+        let mut sim = Simulator::new(scn, 0).unwrap();
+        let (mut min_d, mut collided) = (f64::INFINITY, false);
+        for _ in 0..300 {
+            let rec = sim.step(u_nominal, None).unwrap();
+            min_d = min_d.min(rec.min_distance);
+            collided |= rec.collision;
+            if rec.collision || rec.ego_s >= sim.scenario().road.merge_end {
+                break;
+            }
+        }
+        (min_d, collided)
+    };
+    for u_nominal in [0.0, 3.0] {
+        let (d_adaptive, c_adaptive) = run(FilterMode::Adaptive, u_nominal);
+        let (d_backup, c_backup) = run(FilterMode::Backup, u_nominal);
+        assert!(
+            c_adaptive,
+            "ū = {u_nominal}: adaptive should lose this squeeze ({d_adaptive})"
+        );
+        assert!(
+            !c_backup && d_backup >= 8.0,
+            "ū = {u_nominal}: backup {d_backup}"
+        );
+    }
+}
