@@ -88,14 +88,17 @@ impl SafetyFilter {
                 _ => qp::planar_least_violation(&rows, terms, alpha, dt, lo, hi, u_nominal),
             }
         };
-        Ok(PlanarStep {
+        #[allow(clippy::needless_update)] // fields added to `Step` default here
+        let step = PlanarStep {
             u,
             alpha,
             alpha_min,
             active: (u - clipped).norm() > 1e-7,
             feasible,
             alpha_dt_exceeds: alpha * dt > 1.0,
-        })
+            ..PlanarStep::default()
+        };
+        Ok(step)
     }
 }
 

@@ -29,15 +29,17 @@ impl RolloutConfig {
     }
 }
 
-/// The filter columns of row 0, where no decision led to the state.
-const START: FilterStep = FilterStep {
-    u: f64::NAN,
-    alpha: f64::NAN,
-    alpha_min: f64::NAN,
-    active: false,
-    feasible: true,
-    alpha_dt_exceeds: false,
-};
+/// The filter columns of row 0, where no decision led to the state: the numbers NaN,
+/// `feasible` true, the rest their defaults.
+fn start_step() -> FilterStep {
+    FilterStep {
+        u: f64::NAN,
+        alpha: f64::NAN,
+        alpha_min: f64::NAN,
+        feasible: true,
+        ..FilterStep::default()
+    }
+}
 
 /// A recorded rollout. Row 0 is the start, row k the state after step k. Per-vehicle columns
 /// are row-major, rows × n_others.
@@ -60,9 +62,10 @@ pub struct Rollout {
 }
 
 impl Rollout {
-    /// A rollout whose row 0 is the simulator's current state, with room for `steps` more rows.
+    /// A rollout whose row 0 is the simulator's current state, with room for `steps` more rows
+    /// (up to a cap: a huge `steps` from the user reserves no huge buffer up front).
     pub fn start(sim: &Simulator, steps: usize) -> Self {
-        let n = steps + 1;
+        let n = steps.min(1 << 16) + 1;
         let m = sim.others().len();
         let mut tr = Rollout {
             n_others: m,
@@ -79,7 +82,7 @@ impl Rollout {
         let rec = StepRecord {
             time: sim.steps_done() as f64 * sim.dt(),
             u_nominal: f64::NAN,
-            filter: START,
+            filter: start_step(),
             min_distance: md,
             collision: md < scn.road.vehicle_length,
             violation: md < scn.filter.r_safe,

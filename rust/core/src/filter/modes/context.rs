@@ -84,8 +84,10 @@ impl Context<'_> {
         }
     }
 
-    /// The step that applies `u` at `alpha`, `feasible` as the rule judged it.
+    /// The step that applies `u` at `alpha`, `feasible` as the rule judged it; fields a rule
+    /// adds to the step take their defaults (set them with `FilterStep { .., ..ctx.step(..) }`).
     #[inline]
+    #[allow(clippy::needless_update)] // fields added to `Step` default here
     pub fn step(&self, u: f64, alpha: f64, feasible: bool) -> FilterStep {
         FilterStep {
             u,
@@ -94,6 +96,7 @@ impl Context<'_> {
             active: u != self.clipped(),
             feasible,
             alpha_dt_exceeds: alpha * self.cfg.dt > 1.0,
+            ..FilterStep::default()
         }
     }
 
@@ -125,8 +128,8 @@ impl Context<'_> {
         }
     }
 
-    /// Other vehicle `i`'s predicted route: the input's, else straight along its velocity
-    /// (along the ego's direction when it stands still).
+    /// Other vehicle `i`'s predicted route (`i < input.others.len()`): the input's, else
+    /// straight along its velocity (along the ego's direction when it stands still).
     pub fn other_route(&self, i: usize) -> Route {
         if let Some(r) = self.input.routes.as_ref().and_then(|r| r.others.get(i)) {
             return *r;

@@ -3,7 +3,33 @@
 //! state. The list at the bottom registers them: the enum [`FilterMode`] (names, `parse`, `ALL`),
 //! the rule state [`RuleState`] and the one dispatch are generated from it, in that order.
 //!
-//! A new mode is its file, one line in the list, and its tests.
+//! A new mode is its file, one line in the list, and its tests:
+//!
+//! ```ignore
+//! // filter/modes/backup.rs
+//! use super::{Adaptive, Context, Rule};
+//! use crate::filter::FilterStep;
+//!
+//! #[derive(Debug, Clone, Default)]
+//! pub struct Backup {
+//!     committed: Option<usize>, // state: reset to the default by `SafetyFilter::reset`
+//! }
+//!
+//! impl Rule for Backup {
+//!     const WANTS_ROUTES: bool = true; // the simulator then fills `ctx.input.routes`
+//!     fn decide(&mut self, ctx: &Context<'_>) -> FilterStep {
+//!         let first = Adaptive.decide(ctx); // another rule, as the first stage
+//!         // ... ctx.ego_route(), ctx.other_route(i), ctx.terms, ctx.lo, ctx.hi, ctx.cfg ...
+//!         ctx.step(first.u, first.alpha, first.feasible)
+//!     }
+//! }
+//!
+//! // and in the list below:  Backup = "backup" => backup::Backup,
+//! ```
+//!
+//! A field the rule reports goes into `Step` (filter/safety.rs) and its
+//! `Step::visit_decision`: from there it reaches every info dict, step record, rollout and
+//! `FilterResult` in Python.
 
 mod context;
 
@@ -88,12 +114,22 @@ mod tests {
 
     #[test]
     fn modes_in_core_order_and_their_rules() {
-        assert_eq!(FilterMode::NAMES, ["none", "fixed", "paper", "adaptive"]);
+        assert_eq!(
+            FilterMode::NAMES[..4],
+            ["none", "fixed", "paper", "adaptive"]
+        );
         assert_eq!(FilterMode::default(), FilterMode::Adaptive);
         for &m in FilterMode::ALL {
             assert_eq!(FilterMode::parse(m.name()).unwrap(), m);
             assert_eq!(RuleState::new(m).mode(), m);
-            // No rule of today reads routes: the simulator computes none.
+        }
+        // These rules do not read routes: under them the simulator computes none.
+        for m in [
+            FilterMode::None,
+            FilterMode::Fixed,
+            FilterMode::Paper,
+            FilterMode::Adaptive,
+        ] {
             assert!(!RuleState::new(m).wants_routes());
         }
     }
