@@ -183,54 +183,41 @@ pub fn fields_dict<'py, T: Fields>(py: Python<'py>, record: &T) -> PyResult<Boun
     result.map(|_| d)
 }
 
-/// One column of [`columns_dict`], typed by the field.
-enum Column {
-    F64(Vec<f64>),
-    Bool(Vec<bool>),
-    Int(Vec<i64>),
-}
-
-impl Column {
-    /// Appends `v`; a field keeps its type, and were it not, the value is converted.
-    fn push(&mut self, v: Value) {
-        match self {
-            Column::F64(c) => c.push(v.as_f64()),
-            Column::Bool(c) => c.push(v.as_bool()),
-            Column::Int(c) => c.push(v.as_i64()),
-        }
-    }
-}
-
-/// Records as a dict of (rows,) numpy arrays, one per field, the rows in order.
+/// Records as a dict of (rows,) numpy arrays, one per field, the rows in order; a column's dtype
+/// is its field's type (float64, bool, int64).
 pub fn columns_dict<'py, T: Fields + Default>(
     py: Python<'py>,
     rows: &[T],
 ) -> PyResult<Bound<'py, PyDict>> {
-    let n = rows.len();
-    let mut cols = Vec::new();
-    T::default().visit(&mut |name, v| {
-        let col = match v {
-            Value::F64(_) => Column::F64(Vec::with_capacity(n)),
-            Value::Bool(_) => Column::Bool(Vec::with_capacity(n)),
-            Value::Int(_) => Column::Int(Vec::with_capacity(n)),
-        };
-        cols.push((name, col));
-    });
+    let mut fields = Vec::new();
+    T::default().visit(&mut |name, v| fields.push((name, v)));
+    let k = fields.len().max(1);
+    // Every value's bits row by row (one cheap push per field), then each column by striding.
+    let mut bits = Vec::with_capacity(rows.len() * k);
     for r in rows {
-        let mut k = 0;
         r.visit(&mut |_, v| {
-            if let Some((_, col)) = cols.get_mut(k) {
-                col.push(v);
-            }
-            k += 1;
+            bits.push(match v {
+                Value::F64(x) => x.to_bits(),
+                Value::Bool(b) => u64::from(b),
+                Value::Int(i) => i as u64,
+            })
         });
     }
     let d = PyDict::new(py);
-    for (name, col) in cols {
-        match col {
-            Column::F64(c) => d.set_item(name, PyArray1::from_vec(py, c))?,
-            Column::Bool(c) => d.set_item(name, PyArray1::from_vec(py, c))?,
-            Column::Int(c) => d.set_item(name, PyArray1::from_vec(py, c))?,
+    for (j, (name, kind)) in fields.into_iter().enumerate() {
+        let col = bits.iter().skip(j).step_by(k).copied();
+        match kind {
+            Value::F64(_) => d.set_item(
+                name,
+                PyArray1::from_vec(py, col.map(f64::from_bits).collect()),
+            )?,
+            Value::Bool(_) => {
+                d.set_item(name, PyArray1::from_vec(py, col.map(|b| b != 0).collect()))?
+            }
+            Value::Int(_) => d.set_item(
+                name,
+                PyArray1::from_vec(py, col.map(|i| i as i64).collect()),
+            )?,
         }
     }
     Ok(d)
