@@ -3,6 +3,7 @@
 
 use crate::filter::cbf::{pair_term, Agent, PairTerm, Vec2};
 use crate::filter::config::{FilterConfig, InfeasibleMode};
+use crate::filter::lookahead;
 use crate::filter::predict::Route;
 use crate::filter::qp::{self, Interval};
 use crate::filter::safety::{FilterInput, FilterStep};
@@ -84,8 +85,10 @@ impl Context<'_> {
         }
     }
 
-    /// The step that applies `u` at `alpha`, `feasible` as the rule judged it.
+    /// The step that applies `u` at `alpha`, `feasible` as the rule judged it; fields a rule
+    /// adds to the step take their defaults (set them with `FilterStep { .., ..ctx.step(..) }`).
     #[inline]
+    #[allow(clippy::needless_update)] // fields added to `Step` default here
     pub fn step(&self, u: f64, alpha: f64, feasible: bool) -> FilterStep {
         FilterStep {
             u,
@@ -120,25 +123,12 @@ impl Context<'_> {
 
     /// The ego's predicted route: the input's, else straight along its direction.
     pub fn ego_route(&self) -> Route {
-        match &self.input.routes {
-            Some(r) => r.ego,
-            None => Route::straight(self.input.ego.pos, self.input.dir),
-        }
+        lookahead::ego_route(self.input)
     }
 
     /// Other vehicle `i`'s predicted route: the input's, else straight along its velocity
     /// (along the ego's direction when it stands still).
     pub fn other_route(&self, i: usize) -> Route {
-        if let Some(r) = self.input.routes.as_ref().and_then(|r| r.others.get(i)) {
-            return *r;
-        }
-        let m = &self.input.others[i];
-        let speed = m.vel.norm();
-        let dir = if speed > 0.0 {
-            m.vel / speed
-        } else {
-            self.input.dir
-        };
-        Route::straight(m.pos, dir)
+        lookahead::other_route(self.input, i)
     }
 }
