@@ -33,3 +33,27 @@ def test_bench_runs_every_measurement(capsys):
     assert any(line.startswith("core BatchEnv") for line in rows)
     for line in rows:
         assert float(line.split()[-1].replace(",", "")) > 0, line
+
+
+def test_render_loads_a_trained_model_by_its_algorithm(tmp_path):
+    pytest.importorskip("PIL.Image")
+    from stable_baselines3 import PPO, SAC
+
+    from safemerge.sb3 import load_model, make_vec_env
+
+    for cls, kw in ((PPO, {"n_steps": 16, "batch_size": 16}), (SAC, {"learning_starts": 0})):
+        path = tmp_path / f"{cls.__name__}.zip"
+        cls("MlpPolicy", make_vec_env(1, seed=0), seed=0, device="cpu", **kw).learn(16).save(path)
+        assert type(load_model(path)) is cls
+        assert main(["render", "--policy", str(path), "--steps", "3", "--out", str(tmp_path / "ep.gif")]) == 0
+
+
+@pytest.mark.parametrize("content, why", [(b"not a zip", "not a saved SB3 model"), (None, "no model file")])
+def test_render_refuses_a_bad_model_file_by_name(tmp_path, capsys, content, why):
+    path = tmp_path / "model.zip"
+    if content is not None:
+        path.write_bytes(content)
+    with pytest.raises(SystemExit):
+        main(["render", "--policy", str(path), "--out", str(tmp_path / "ep.gif")])
+    err = capsys.readouterr().err
+    assert "`policy`" in err and why in err and str(path) in err, err

@@ -102,8 +102,8 @@ def _first_episode_collisions(filter_mode, n, seed=0):
 
 
 def test_random_policy_is_safe_with_adaptive_filter_and_collides_without():
-    # The check on the 2000 starts of seeds 0 + i. Not a claim for every start: over
-    # 20,000 episodes about 0.04 % collide even with the filter, in squeezes (README, main job).
+    # The check on the 2000 starts of seeds 0 + i. Not a claim for every start: rare
+    # squeezes collide even behind the filter (README, "Training and evaluation").
     n = 2000
     assert _first_episode_collisions("adaptive", n) == 0
     assert _first_episode_collisions("none", n) > 0.2 * n

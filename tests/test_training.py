@@ -72,3 +72,12 @@ def test_bad_flags_are_refused_by_name(module, argv, capsys, training_on_path):
     assert e.value.code == 2
     err = capsys.readouterr().err
     assert "error" in err and ("--" in err or "nothing to evaluate" in err or "invalid model" in err), err
+
+
+@pytest.mark.parametrize("script", ["train", "evaluate", "main_job"])
+def test_scripts_run_as_files_and_as_modules(script, tmp_path):
+    # As a file from anywhere (python training/x.py), and as a module from the repository root.
+    for cmd, cwd in (([str(ROOT / "training" / f"{script}.py")], tmp_path), (["-m", f"training.{script}"], ROOT)):
+        done = subprocess.run([sys.executable, *cmd, "--help"], cwd=cwd, capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, done.stderr
+        assert done.stdout.startswith("usage:"), done.stdout

@@ -13,6 +13,7 @@ import argparse
 import csv
 import json
 import math
+import sys
 from dataclasses import replace
 from pathlib import Path
 from typing import Iterable, Optional, Sequence
@@ -20,6 +21,9 @@ from typing import Iterable, Optional, Sequence
 import numpy as np
 
 import safemerge as sm
+
+if not __package__:  # run as a file (python training/evaluate.py): import `training` from the repository root
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from training.policies import BASELINES, V_SCALE, Policy, make_policy
 from training.train import positive_int

@@ -12,8 +12,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
+
+if not __package__:  # run as a file (python training/main_job.py): import `training` from the repository root
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from training.evaluate import EVAL_SEED, evaluate, format_table
 from training.policies import BASELINES

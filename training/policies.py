@@ -154,10 +154,9 @@ def load_model(path: str | Path) -> Policy:
     if not path.is_file() or not config_path.is_file():
         raise ValueError(f"invalid model {str(path)!r}: expected a model.zip with the config.json that training.train writes beside it")
     config = json.loads(config_path.read_text())
-    from stable_baselines3 import PPO, SAC
+    from safemerge.sb3 import load_model as load_sb3
 
-    cls = {"ppo": PPO, "sac": SAC}[config["algo"]]
-    model = cls.load(path, device="cpu")
+    model = load_sb3(path)
     # Everything the model was trained with but the filter mode, which the evaluation varies.
     kept = {k: v for k, v in config["env_kwargs"].items() if k not in ("filter", "action") and v is not None}
     return Policy(config["name"], lambda obs: model.predict(obs, deterministic=True)[0], config["action"], kept)

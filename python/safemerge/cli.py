@@ -79,10 +79,13 @@ def main(argv=None) -> int:
     e.add_argument("--mode", default="adaptive", choices=["none", "fixed", "paper", "adaptive", "all"], help="validity: filter mode")
     e.add_argument("--alpha-range", type=float, nargs=2, default=None, metavar=("LO", "HI"), help="validity: range of the nominal alpha (default 0.1 1.0)")
     e.add_argument("--sample", type=int, default=60, help="validity: trials drawn in the figure")
-    e.set_defaults(func=lambda a: __import__("safemerge.experiments", fromlist=["main"]).main(a))
+    e.set_defaults(func=lambda a: __import__("safemerge.experiments.report", fromlist=["main"]).main(a))
 
     args = p.parse_args(argv)
-    return int(args.func(args) or 0)
+    try:
+        return int(args.func(args) or 0)
+    except ValueError as e:  # bad input found past argparse (a model file, a scenario): a usage error
+        p.error(str(e))
 
 
 if __name__ == "__main__":

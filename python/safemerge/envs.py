@@ -32,13 +32,13 @@ _DOC = """
     u_bar in [U_min, U_max] = [-5, 3] m/s^2. With `action="accel_alpha"` the shape is `(2,)` and
     component 1 maps linearly to the nominal alpha_bar in `alpha_range` (default [0, 1] 1/s), the
     upper level of the paper's bi-level problem (the driving style). The range is kept small on
-    purpose: a random policy choosing alpha_bar in [0, 10] collides in about 14 % of episodes even
-    with the adaptive filter (alpha*dt near 1 loosens the discrete-time guarantee), in [0, 1] in
-    none of the 2000 episodes of seeds 0 + i. The filter is not collision-free on every start,
-    though: over 20,000 episodes (seeds 0, 10000 and 50000 + i) 6 to 9 collide (0.03-0.045 %),
-    whatever the policy, in squeezes between a ramp vehicle from behind and a slower lead vehicle
-    (see the README). Finite values outside [-1, 1]
-    are clipped; NaN or inf raise `ValueError` and leave the env unchanged.
+    purpose: with a large alpha_bar the filter acts late, alpha*dt can pass 1 (the discrete-time
+    guarantee no longer holds), and episodes end in collisions even behind the adaptive filter.
+    Even in [0, 1] the filter is not collision-free on every start: rare squeezes between a ramp
+    vehicle coming from behind and a slower lead vehicle collide whatever the policy does (the
+    README's "Training and evaluation" section gives the measured rates and the command behind
+    them; docs/design.md explains the mechanism). Finite values outside [-1, 1] are clipped; NaN
+    or inf raise `ValueError` and leave the env unchanged.
 
     ## Observation Space
 

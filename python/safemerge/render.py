@@ -12,16 +12,19 @@ def _policy(name: str, env):
     if name == "random":
         return lambda obs: env.action_space.sample()
     if name == "constant":
-        return lambda obs: np.array([0.25], dtype=np.float32)  # u_bar = 0 with [-5, 3] bounds
-    from stable_baselines3 import PPO, SAC
-
-    for cls in (PPO, SAC):
-        try:
-            model = cls.load(name, device="cpu")
-            return lambda obs: model.predict(obs, deterministic=True)[0]
-        except Exception:  # noqa: BLE001 - try the next algorithm
-            continue
-    raise ValueError(f"invalid value for `policy`: {name!r} (expected random, constant or a model path)")
+        # The action whose u_bar is 0 under the env's bounds.
+        cfg = env.unwrapped.filter_config
+        action = np.full(env.action_space.shape, -2.0 * cfg["u_min"] / (cfg["u_max"] - cfg["u_min"]) - 1.0, dtype=np.float32)
+        return lambda obs: action
+    try:
+        from .sb3 import load_model
+    except ImportError as e:
+        raise ImportError(f"`policy` {name!r} is a trained model, which needs Stable-Baselines3: pip install 'safemerge[sb3]'") from e
+    try:
+        model = load_model(name)
+    except ValueError as e:
+        raise ValueError(f"invalid value for `policy`: {e} (expected random, constant or a trained SB3 model)") from e
+    return lambda obs: model.predict(obs, deterministic=True)[0]
 
 
 def write_gif(path, env_id: str = "SafeMerge-v0", filter: str = "adaptive", policy: str = "random", seed: int = 0, max_steps: int = 300) -> Path:

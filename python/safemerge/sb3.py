@@ -2,12 +2,18 @@
 
 from __future__ import annotations
 
-from typing import Any, Iterable, Optional, Sequence
+from pathlib import Path
+from typing import Any, Iterable, Optional, Sequence, Union
 
 import numpy as np
 from gymnasium import spaces
 from gymnasium.error import ResetNeeded
+from stable_baselines3 import PPO, SAC
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.policies import ActorCriticPolicy
+from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
+from stable_baselines3.sac.policies import SACPolicy
 
 from . import _core
 from ._config import core_configs
@@ -132,3 +138,25 @@ def make_vec_env(n_envs: int, seed: Optional[int] = None, **env_kwargs: Any) -> 
     if seed is not None:
         venv.seed(seed)
     return venv
+
+
+def load_model(path: Union[str, Path]) -> BaseAlgorithm:
+    """A trained PPO or SAC model, told apart by its saved policy class, from its .zip file or the
+    folder holding `model.zip` (as `training/train.py` writes it). Raises `ValueError` for a
+    missing file, a file that is not a saved SB3 model, or another algorithm's model."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "model.zip"
+    if not path.is_file():
+        raise ValueError(f"no model file at {str(path)!r}")
+    try:
+        data, _, _ = load_from_zip_file(path, load_data=True, device="cpu")
+    except ValueError as e:  # SB3's error for a file that is not a zip archive
+        raise ValueError(f"{str(path)!r} is not a saved SB3 model ({e})") from e
+    policy_class = (data or {}).get("policy_class")
+    if not isinstance(policy_class, type):
+        raise ValueError(f"{str(path)!r} is not a saved SB3 model (it holds no policy class)")
+    for algo, base in ((PPO, ActorCriticPolicy), (SAC, SACPolicy)):
+        if issubclass(policy_class, base):
+            return algo.load(path, device="cpu")
+    raise ValueError(f"{str(path)!r} holds a {policy_class.__name__}, not a PPO or SAC policy")

@@ -1,0 +1,192 @@
+"""The figures of docs/experiments.md (matplotlib with the Agg backend, imported on first use)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .. import _core
+from .studies import CASE_ALPHAS, scenario
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_validity(traces: list, study: dict, path) -> Path:
+    """Distance to the merging vehicle over time for a sample of trials, with R_safe (paper Fig. 2),
+    and the distribution of the minimum distance over the whole study."""
+    plt = _plt()
+    cfg = study["config"]
+    fig, (ax, hx) = plt.subplots(1, 2, figsize=(11, 4.2), gridspec_kw={"width_ratios": [2, 1]})
+    for t in traces:
+        ahead = t["stats"]["ahead_of"] == t["stats"]["n_others"]
+        ax.plot(t["time"], t["distance"], lw=0.8, alpha=0.7, color="tab:blue" if ahead else "tab:orange")
+    ax.axhline(cfg["r_safe"], color="k", ls="--", lw=1.2, label=f"$R_{{safe}}$ = {cfg['r_safe']:g} m")
+    ax.plot([], [], color="tab:blue", label="ego ends ahead")
+    ax.plot([], [], color="tab:orange", label="ego ends behind")
+    ax.set(xlabel="time [s]", ylabel="distance to the merging vehicle [m]", ylim=(0, None),
+           title=f"{len(traces)} trials, {cfg['mode']} α, chance={cfg['chance']}, ᾱ∈[{cfg['alpha_range'][0]:g}, {cfg['alpha_range'][1]:g}]")
+    ax.legend(loc="upper right", fontsize=8)
+    if "columns" in study:
+        md = study["columns"]["min_distance"]
+        hx.hist(md, bins=80, color="tab:gray")
+        hx.set_yscale("log")
+    hx.axvline(cfg["r_safe"], color="k", ls="--", lw=1.2)
+    s = study["summary"]
+    hx.set(xlabel="minimum distance per trial [m]", ylabel="trials",
+           title=f"{s['trials']} trials: {s['collisions']} collisions, {s['violation_trials']} below $R_{{safe}}$")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_validity_grid(panels: list, path) -> Path:
+    """The traces of `plot_validity` for every (mode, chance): panels = [(study, traces)]."""
+    plt = _plt()
+    modes = list(dict.fromkeys(st["config"]["mode"] for st, _ in panels))
+    chances = list(dict.fromkeys(st["config"]["chance"] for st, _ in panels))
+    fig, axs = plt.subplots(len(chances), len(modes), figsize=(3.6 * len(modes), 3.0 * len(chances)), sharex=True, sharey=True, squeeze=False)
+    for st, traces in panels:
+        cfg, s = st["config"], st["summary"]
+        ax = axs[chances.index(cfg["chance"]), modes.index(cfg["mode"])]
+        for t in traces:
+            ahead = t["stats"]["ahead_of"] == t["stats"]["n_others"]
+            ax.plot(t["time"], t["distance"], lw=0.7, alpha=0.7, color="tab:blue" if ahead else "tab:orange")
+        ax.axhline(cfg["r_safe"], color="k", ls="--", lw=1)
+        ax.set_title(f"{cfg['mode']} / chance={cfg['chance']}\n{s['collisions']} coll., {s['violation_trials']} < R_safe in {s['trials']}", fontsize=9)
+        ax.set_ylim(0, 60)
+    for ax in axs[-1]:
+        ax.set_xlabel("time [s]")
+    for ax in axs[:, 0]:
+        ax.set_ylabel("distance [m]")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def _save(fig, path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    _plt().close(fig)
+    return path
+
+
+def plot_fixed_vs_adaptive(res: dict, path) -> Path:
+    """Distance, α and u over time; green: steps at which adaptive α is raised above ᾱ; red: steps
+    at which the fixed-α constraint set is empty (paper Fig. 3)."""
+    plt = _plt()
+    runs = res["runs"]
+    fig, axs = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+    styles = {"adaptive": ("tab:green", "-", "adaptive α"), "fixed_nominal": ("tab:red", "-", "fixed α, QP fails → ū (traditional CBF)"), "fixed": ("tab:gray", ":", "fixed α, least-violation fallback")}
+    dt = res["dt"]
+    for ax in axs:
+        for lo, hi in runs["adaptive"]["raised_intervals"]:
+            ax.axvspan((lo - 0.5) * dt, (hi + 0.5) * dt, color="tab:green", alpha=0.25, lw=0)
+        for lo, hi in runs["fixed_nominal"]["infeasible_intervals"]:
+            ax.axvspan((lo - 0.5) * dt, (hi + 0.5) * dt, color="tab:red", alpha=0.08, lw=0)
+    for key, (c, ls, label) in styles.items():
+        r = runs[key]
+        axs[0].plot(r["time"], r["distances"][:, 0], color=c, ls=ls, label=label)
+        axs[1].plot(r["time"], r["alpha"], color=c, ls=ls)
+        axs[2].plot(r["time"], r["u"], color=c, ls=ls)
+    axs[1].plot(runs["adaptive"]["time"], runs["adaptive"]["alpha_min"], color="k", lw=0.8, ls="--", label="α* (smallest feasible α)")
+    axs[0].axhline(res["r_safe"], color="k", ls="--", lw=1)
+    fi = runs["fixed_nominal"]["infeasible_intervals"]
+    ri = runs["adaptive"]["raised_intervals"]
+    axs[0].set(ylabel="distance [m]", ylim=(0, 40),
+               title=f"fixed α infeasible at steps {', '.join(f'{a}–{b}' for a, b in fi)}; adaptive α raised at steps {', '.join(f'{a}–{b}' for a, b in ri)}")
+    axs[0].legend(fontsize=8, loc="upper right")
+    top = max(2.0, 1.3 * max(r["max_alpha"] for r in runs.values()))
+    axs[1].set(ylabel="α [1/s]", ylim=(0, top))
+    axs[1].legend(fontsize=8, loc="upper right")
+    axs[2].set(ylabel="applied u [m/s²]", xlabel="time [s]")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_alpha(res: dict, key: str, path) -> Path:
+    """Distance, velocity and acceleration over time for each ᾱ (paper Figs. 4, 5)."""
+    plt = _plt()
+    r = res[key]
+    fig, axs = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+    cmap = plt.get_cmap("viridis")
+    alphas = r["alphas"]
+    for i, a in enumerate(alphas):
+        run = r["runs"][a]
+        c = cmap(i / max(len(alphas) - 1, 1))
+        label = f"ᾱ = {a:g} (active from step {run['first_active']})"
+        axs[0].plot(run["time"], run["distances"][:, 0], color=c, label=label)
+        axs[1].plot(run["time"], run["ego_v"], color=c)
+        axs[2].plot(run["time"], run["u"], color=c)
+        if run["first_active"] is not None:
+            for ax in axs:
+                ax.axvline(run["time"][run["first_active"]], color=c, lw=0.6, ls=":")
+    axs[1].plot(r["runs"][alphas[0]]["time"], r["runs"][alphas[0]]["others_v"][:, 0], color="k", lw=0.8, ls="--", label="merging vehicle")
+    axs[0].axhline(scenario(r["scenario"])["filter"]["r_safe"], color="k", ls="--", lw=1, label="R_safe")
+    what = "merging behind" if key == "behind" else "merging ahead"
+    axs[0].set(ylabel="distance [m]", title=f"{what}: identical until step {r['identical_until']}", ylim=(0, None))
+    axs[0].legend(fontsize=8)
+    axs[1].set(ylabel="ego speed [m/s]")
+    axs[1].legend(fontsize=8)
+    axs[2].set(ylabel="applied u [m/s²]", xlabel="time [s]")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def _world(s: float, lane: str, theta: float) -> tuple:
+    if lane == "ramp" and s < 0:
+        return (s * np.cos(theta), s * np.sin(theta))
+    return (s, 0.0)
+
+
+def plot_initial_conditions(res: dict, path) -> Path:
+    """Top: the start of both cases (paper Fig. 6). Bottom: distance to m1 and m2 over time,
+    solid ᾱ = 1, dashed ᾱ = 15 (paper Fig. 7)."""
+    plt = _plt()
+    fig, axs = plt.subplots(2, 2, figsize=(12, 7.5), gridspec_kw={"height_ratios": [1, 2]})
+    for j, case in enumerate(("case1", "case2")):
+        scn = _core.load_scenario(f"two_vehicles_{case}")
+        th = np.deg2rad(scn["road"]["ramp_angle_deg"])
+        ax = axs[0, j]
+        ax.plot([-130, 40], [0, 0], color="0.6", lw=6, solid_capstyle="butt", zorder=0)
+        ax.plot([-130 * np.cos(th), 0], [-130 * np.sin(th), 0], color="0.6", lw=6, solid_capstyle="butt", zorder=0)
+        e = _world(scn["ego"]["s"], scn["ego"]["lane"], th)
+        ax.scatter(*e, color="tab:red", s=60, zorder=3)
+        ax.annotate(f"ego {scn['ego']['v']:g} m/s", e, xytext=(0, 8), textcoords="offset points", ha="center", fontsize=8)
+        for k, v in enumerate(scn["vehicles"]):
+            p = _world(v["s"], v["lane"], th)
+            ax.scatter(*p, color="tab:blue", s=60, zorder=3)
+            ax.annotate(f"m{k + 1} {v['v']:g} m/s", p, xytext=(0, -14), textcoords="offset points", ha="center", fontsize=8)
+        ax.set(xlim=(-130, 40), ylim=(-40, 12), aspect="equal", title=f"{case}: start", xlabel="x [m]")
+        ax = axs[1, j]
+        for a, ls in zip(CASE_ALPHAS, ("-", "--")):
+            r = res[case][a]
+            full = r["full"]
+            for k, c in ((0, "tab:blue"), (1, "tab:orange")):
+                ax.plot(full["time"], full["distances"][:, k], color=c, ls=ls, label=f"to m{k + 1}, ᾱ = {a:g}")
+            ax.axvline(r["end_time"], color="k", ls=ls, lw=0.7)
+        ax.axhline(scn["filter"]["r_safe"], color="k", ls="--", lw=1)
+        ax.set(xlabel="time [s] (vertical lines: the ego passes merge_end, where the slot is read)", ylabel="distance [m]", ylim=(0, 60),
+               title="; ".join(f"ᾱ = {a:g}: {res[case][a]['slot']}" for a in CASE_ALPHAS))
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_alpha_sweep(sweep: dict, path) -> Path:
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(8, 4))
+    mids = [0.5 * (lo + hi) for lo, hi in sweep["bins"]]
+    for label, rows in sweep["rows"].items():
+        ax.plot(mids, [r["violation_rate"] for r in rows], marker="o", label=f"{label}: below R_safe")
+        ax.plot(mids, [r["collision_rate"] for r in rows], marker="x", ls="--", label=f"{label}: collision")
+    ax.set(xlabel="ᾱ (bin centre)", ylabel="fraction of trials", xscale="log", title=f"validity study, ᾱ ~ U(0.1, 15), {sweep['trials']} trials per curve")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return _save(fig, path)
