@@ -3,14 +3,15 @@
 import numpy as np
 import pytest
 
+from safemerge import _core
 from safemerge.cli import main
 
 
 def test_demo_prints_every_mode(capsys):
     assert main(["demo", "--steps", "300"]) == 0
     out = capsys.readouterr().out
-    rows = {line.split()[0]: line.split() for line in out.splitlines() if line.split() and line.split()[0] in ("none", "fixed", "paper", "adaptive")}
-    assert set(rows) == {"none", "fixed", "paper", "adaptive"}
+    rows = {line.split()[0]: line.split() for line in out.splitlines() if line.split() and line.split()[0] in _core.FILTER_MODES}
+    assert list(rows) == list(_core.FILTER_MODES)
     assert rows["none"][2] == "True" and rows["adaptive"][2] == "False"  # collision column
 
 
@@ -57,3 +58,19 @@ def test_render_refuses_a_bad_model_file_by_name(tmp_path, capsys, content, why)
         main(["render", "--policy", str(path), "--out", str(tmp_path / "ep.gif")])
     err = capsys.readouterr().err
     assert "`policy`" in err and why in err and str(path) in err, err
+
+
+def test_option_choices_are_the_cores_names(capsys):
+    # Every mode the core knows is accepted, and a name it does not know is refused with the core's list.
+    for mode in _core.FILTER_MODES:
+        assert main(["experiment", "validity", "--trials", "2", "--mode", mode, "--out", ""]) == 0
+    capsys.readouterr()
+    for argv, names in (
+        (["render", "--filter", "magic"], _core.FILTER_MODES),
+        (["experiment", "validity", "--mode", "magic"], _core.FILTER_MODES),
+        (["experiment", "validity", "--chance", "magic"], _core.CHANCE_MODES),
+    ):
+        with pytest.raises(SystemExit):
+            main(argv)
+        err = capsys.readouterr().err
+        assert "invalid choice: 'magic'" in err and all(repr(m) in err for m in names), err

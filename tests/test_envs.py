@@ -1,5 +1,7 @@
 """Gymnasium and SB3 envs: API checkers, seeding, single/vector equivalence, safety, rendering."""
 
+import re
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -196,7 +198,11 @@ def test_step_before_reset_raises_gymnasium_error():
 @pytest.mark.parametrize(
     "kwargs, field",
     [
-        ({"filter": "magic"}, "mode"),
+        ({"filter": "magic"}, "filter"),
+        ({"chance": "magic"}, "chance"),
+        ({"k_nearest": 0}, "k_nearest"),
+        ({"alpha_range": (1.0, 0.5)}, "alpha_range"),
+        ({"bogus": 1}, "bogus"),
         ({"eta": 2.0}, "eta"),
         ({"action": "steer"}, "action"),
         ({"render_mode": "ascii"}, "render_mode"),
@@ -215,9 +221,33 @@ def test_info_keys():
     env = gym.make("SafeMerge-v0")
     env.reset(seed=0)
     *_, info = env.step(env.action_space.sample())
+    assert list(info) == list(sm._core.INFO_KEYS)
     for key in ("u_nominal", "u_safe", "alpha", "alpha_min", "filter_active", "feasible", "min_distance", "cost", "collision", "success"):
         assert key in info
     assert info["cost"] in (0.0, 1.0)
+    venv = gym.make_vec("SafeMerge-v0", num_envs=2, vectorization_mode="vector_entry_point")
+    venv.reset(seed=0)
+    *_, vinfo = venv.step(np.zeros((2, 1)))
+    assert set(vinfo) == {k for key in sm._core.INFO_KEYS for k in (key, "_" + key)}
+
+
+def test_docstring_is_generated_from_the_cores_names_and_layout():
+    from safemerge.envs import SafeMergeEnv
+
+    doc = SafeMergeEnv.__doc__
+    assert "{" not in doc.replace("reward={...}", "")  # every placeholder filled
+    for name in sm._core.FILTER_MODES + sm._core.CHANCE_MODES + sm._core.ACTION_MODES:
+        assert f'"{name}"' in doc, name
+    assert ", ".join(f"`{k}`" for k in sm._core.INFO_KEYS) in " ".join(doc.split())
+    table = [line for line in doc.splitlines() if line.strip().startswith("|") and "---" not in line][1:]
+    fields = sm._core.OBS_EGO_FIELDS + sm._core.OBS_VEHICLE_FIELDS
+    assert len(table) == len(fields)
+    for row, (_, description, scale) in zip(table, fields):
+        assert f"| {description} " in row and re.search(re.escape(f"| {scale}") + r" *\|$", row.rstrip()), row
+    e = sm.core_configs()[1]
+    n = len(sm._core.OBS_EGO_FIELDS) + len(sm._core.OBS_VEHICLE_FIELDS) * e["k_nearest"]
+    assert gym.make("SafeMerge-v0").observation_space.shape == (n,)
+    assert f"({len(sm._core.OBS_EGO_FIELDS)} + {len(sm._core.OBS_VEHICLE_FIELDS)}*K,)" in doc
 
 
 def test_human_render_mode_opens_and_closes_a_window():

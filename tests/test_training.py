@@ -81,3 +81,34 @@ def test_scripts_run_as_files_and_as_modules(script, tmp_path):
         done = subprocess.run([sys.executable, *cmd, "--help"], cwd=cwd, capture_output=True, text=True, timeout=300)
         assert done.returncode == 0, done.stderr
         assert done.stdout.startswith("usage:"), done.stdout
+
+
+def test_baselines_follow_the_scenarios_bounds(training_on_path):
+    # Other bounds than the shipped [-5, 3]: the constant policy still asks for u_bar = 0, and the
+    # evaluation reads speeds with the scenario's speed scale (v_max).
+    import safemerge as sm
+    from training.evaluate import evaluate
+    from training.policies import Scales, make_policy
+
+    scn = sm.load_scenario("random")
+    scn["filter"].update(u_min=-4.0, u_max=2.0, v_max=22.0)
+    scales = Scales.of(scn)
+    assert (scales.u_min, scales.u_max, scales.speed_scale) == (-4.0, 2.0, 22.0)
+    policy = make_policy("constant", scenario=scn)
+    env = sm.MergeEnv(scn, *policy.env_configs("none"), 0)
+    obs = env.reset(3)
+    assert env.step(policy(obs[None])[0])[4]["u_nominal"] == pytest.approx(0.0, abs=1e-6)
+    row = evaluate(["constant"], filters=["none"], episodes=8, scenario=scn)[0]
+    # u_bar = 0 from starts at 16-24 m/s, capped at v_max = 22: the mean speed lies in [16, 22].
+    assert 16.0 <= row["mean_speed"] <= 22.0 + 1e-9, row["mean_speed"]
+
+
+def test_evaluation_defaults_to_every_filter_mode(training_on_path, monkeypatch):
+    from safemerge import _core
+    from training import evaluate
+
+    seen = {}
+    monkeypatch.setattr(evaluate, "evaluate", lambda policies, models, filters, *a: seen.setdefault("filters", filters) and [])
+    monkeypatch.setattr(evaluate, "format_table", lambda rows: "")
+    evaluate.main(["--policies", "constant"])
+    assert tuple(seen["filters"]) == _core.FILTER_MODES

@@ -21,14 +21,14 @@ from typing import Iterable, Optional, Sequence
 import numpy as np
 
 import safemerge as sm
+from safemerge import _core
 
 if not __package__:  # run as a file (python training/evaluate.py): import `training` from the repository root
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from training.policies import BASELINES, V_SCALE, Policy, make_policy
+from training.policies import BASELINES, EGO, Policy, Scales, make_policy
 from training.train import positive_int
 
-FILTERS = ("none", "fixed", "paper", "adaptive")
 # Evaluation starts are seeded from here (env i: EVAL_SEED + i), apart from the training envs'
 # first starts (seed + i for the training seed).
 EVAL_SEED = 10_000
@@ -50,6 +50,7 @@ def run_cell(policy: Policy, filter_mode: str, episodes: int, seed: int, scenari
     """The metrics of `policy` under `filter_mode` over `episodes` seeded episodes."""
     env = sm.BatchEnv(episodes, scenario, *policy.env_configs(filter_mode), seed, "same_step")
     dt = float(sm.load_scenario(scenario)["filter"]["dt"])
+    speed_scale = Scales.of(scenario).speed_scale
     obs = env.reset(seed)
     active = np.ones(episodes, dtype=bool)
     steps = np.zeros(episodes)
@@ -67,7 +68,7 @@ def run_cell(policy: Policy, filter_mode: str, episodes: int, seed: int, scenari
         collision |= a & info["collision"]
         success |= a & info["success"]
         violation |= a & (info["cost"] > 0.0)
-        speed += (after[a, 0] * V_SCALE).sum()
+        speed += (after[a, EGO["v"]] * speed_scale).sum()
         du += np.abs(info["u_safe"][a] - info["u_nominal"][a]).sum()
         filter_active += info["filter_active"][a].sum()
         infeasible += (~info["feasible"][a]).sum()
@@ -154,10 +155,10 @@ def plot_example(spec: str, filters: Iterable[str], seed: int, path: Path, scena
     import matplotlib.pyplot as plt
 
     r_safe = float(sm.load_scenario(scenario)["filter"]["r_safe"])
-    name = make_policy(spec, seed).name
+    name = make_policy(spec, seed, scenario).name
     fig, (ax_d, ax_a) = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
     for f in filters:
-        tr = rollout_example(make_policy(spec, seed), f, seed, scenario)
+        tr = rollout_example(make_policy(spec, seed, scenario), f, seed, scenario)
         ax_d.plot(tr["t"], tr["distance"], label=f)
         if f != "none":
             (line,) = ax_a.plot(tr["t"], tr["alpha"], label=f"α ({f})")
@@ -177,7 +178,7 @@ def plot_example(spec: str, filters: Iterable[str], seed: int, path: Path, scena
 def evaluate(
     policies: Sequence[str] = BASELINES,
     models: Sequence[str] = (),
-    filters: Sequence[str] = FILTERS,
+    filters: Sequence[str] = _core.FILTER_MODES,
     episodes: int = 200,
     seed: int = EVAL_SEED,
     out: Optional[str | Path] = None,
@@ -191,15 +192,15 @@ def evaluate(
     if not specs:
         raise ValueError("nothing to evaluate: give at least one policy or model")
     example = example or specs[-1]
-    make_policy(example, seed)  # a bad example policy fails here, not after the whole matrix
+    make_policy(example, seed, scenario)  # a bad example policy fails here, not after the whole matrix
     # Two models of the same configuration share a name: number the repeats so no cell is lost.
     names, seen = [], {}
     for s in specs:
-        name = make_policy(s, seed).name
+        name = make_policy(s, seed, scenario).name
         seen[name] = seen.get(name, 0) + 1
         names.append(name if seen[name] == 1 else f"{name}#{seen[name]}")
     # Each cell gets a fresh policy (the random one re-seeded), so every cell sees the same actions.
-    rows = [run_cell(replace(make_policy(s, seed), name=n), f, episodes, seed, scenario) for s, n in zip(specs, names) for f in filters]
+    rows = [run_cell(replace(make_policy(s, seed, scenario), name=n), f, episodes, seed, scenario) for s, n in zip(specs, names) for f in filters]
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
@@ -214,7 +215,7 @@ def main(argv=None) -> int:
     p.add_argument("--episodes", type=positive_int, default=200)
     p.add_argument("--seed", type=int, default=EVAL_SEED, help=f"env i starts from seed + i (default {EVAL_SEED}: apart from the training starts)")
     p.add_argument("--models", nargs="*", default=[], metavar="PATH", help="trained model.zip files (or their run folders)")
-    p.add_argument("--filters", nargs="+", default=list(FILTERS), choices=FILTERS)
+    p.add_argument("--filters", nargs="+", default=list(_core.FILTER_MODES), choices=_core.FILTER_MODES)
     p.add_argument("--policies", nargs="*", default=list(BASELINES), choices=BASELINES)
     p.add_argument("--example", default=None, help="policy of the example-episode plot")
     p.add_argument("--scenario", default="random")

@@ -1,8 +1,10 @@
-"""Baseline policies and a loader for trained SB3 models, all batched: obs (N, 24) -> actions (N, act_dim).
+"""Baseline policies and a loader for trained SB3 models, all batched: obs (N, obs_dim) -> actions (N, act_dim).
 
 Each policy carries the env action mode it was built for (`accel` or `accel_alpha`), so the
 evaluation builds the matching env. Baselines act in `accel` mode: one component in [-1, 1]
-mapped linearly to the nominal acceleration u_bar in [U_MIN, U_MAX].
+mapped linearly to the nominal acceleration u_bar in [U_min, U_max]. They read the bounds and the
+geometry of the scenario they drive (`Scales`) and the observation layout of the core
+(`safemerge._core.OBS_EGO_FIELDS`, `OBS_VEHICLE_FIELDS` and their scales).
 """
 
 from __future__ import annotations
@@ -11,14 +13,48 @@ import functools
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Optional, Union
 
 import numpy as np
 
-U_MIN, U_MAX = -5.0, 3.0  # m/s^2, the filter bounds of every shipped scenario
-V_SCALE, POS_SCALE, REL_V_SCALE, LAT_SCALE = 40.0, 150.0, 30.0, 4.0  # observation scales
-RAMP_ANGLE = np.deg2rad(15.0)
+import safemerge as sm
+from safemerge import _core
+
 BASELINES = ("random", "constant", "gap")
+# Observation indices by field name: the ego's, and within each other vehicle's slot.
+EGO = {name: i for i, (name, _, _) in enumerate(_core.OBS_EGO_FIELDS)}
+VEHICLE = {name: i for i, (name, _, _) in enumerate(_core.OBS_VEHICLE_FIELDS)}
+
+
+@dataclass(frozen=True)
+class Scales:
+    """What a baseline knows of the env it drives: the filter's acceleration bounds and speed
+    limit (the observation's speed scale), R_safe, and the road's ramp angle and vehicle length."""
+
+    u_min: float
+    u_max: float
+    v_max: float
+    r_safe: float
+    ramp_angle: float  # rad
+    vehicle_length: float
+
+    @classmethod
+    def of(cls, scenario: Union[str, dict] = "random") -> "Scales":
+        """The scales of `scenario` (an embedded name, a TOML path or a dict), from the filter
+        configuration an env of it runs with."""
+        f = sm.MergeEnv(scenario, *sm.core_configs(), 0).filter_config()
+        road = sm.load_scenario(scenario)["road"]
+        return cls(f["u_min"], f["u_max"], f["v_max"], f["r_safe"], np.deg2rad(road["ramp_angle_deg"]), road["vehicle_length"])
+
+    @property
+    def speed_scale(self) -> float:
+        """The observed ego speed times this is the speed (m/s)."""
+        return max(self.v_max, 1.0)
+
+    def to_action(self, u: np.ndarray) -> np.ndarray:
+        """Acceleration [m/s^2] -> the action in [-1, 1] (shape (N, 1))."""
+        a = (np.asarray(u, dtype=np.float64) - self.u_min) / (self.u_max - self.u_min) * 2.0 - 1.0
+        return np.clip(a, -1.0, 1.0).reshape(-1, 1).astype(np.float32)
 
 
 @dataclass
@@ -41,21 +77,15 @@ class Policy:
         return self.act(np.asarray(obs, dtype=np.float32))
 
 
-def accel_to_action(u: np.ndarray) -> np.ndarray:
-    """Acceleration [m/s^2] -> the action in [-1, 1] (shape (N, 1))."""
-    a = (np.asarray(u, dtype=np.float64) - U_MIN) / (U_MAX - U_MIN) * 2.0 - 1.0
-    return np.clip(a, -1.0, 1.0).reshape(-1, 1).astype(np.float32)
-
-
 def random_policy(seed: int = 0) -> Policy:
     """Uniform actions in [-1, 1], reproducible from `seed`."""
     rng = np.random.default_rng(seed)
     return Policy("random", lambda obs: rng.uniform(-1.0, 1.0, (len(obs), 1)).astype(np.float32))
 
 
-def constant_policy() -> Policy:
-    """Keep the current speed: u_bar = 0 (action 0.25)."""
-    return Policy("constant", lambda obs: accel_to_action(np.zeros(len(obs))))
+def constant_policy(scales: Scales) -> Policy:
+    """Keep the current speed: u_bar = 0."""
+    return Policy("constant", lambda obs: scales.to_action(np.zeros(len(obs))))
 
 
 def _arrival_accel(d: np.ndarray, v: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -76,10 +106,11 @@ def _arrival_time(d: np.ndarray, v: np.ndarray, a: float) -> np.ndarray:
 
 
 def gap_policy(
+    scales: Scales,
     v_target: float = 25.0,
     k_speed: float = 0.5,
     margin_s: float = 1.0,
-    r_zone: float = 8.0,
+    r_zone: Optional[float] = None,
     headway_s: float = 1.5,
     min_gap: float = 10.0,
     comfort_brake: float = 2.0,
@@ -87,8 +118,9 @@ def gap_policy(
     """Rule-based gap seeking from the observation alone.
 
     1. Cruise: u = k_speed (v_target - v).
-    2. Merge slot: the ramp is the line y = x tan 15deg (x < 0); it comes within `r_zone` of the
-       main road at x_c = -r_zone / tan 15deg, the entry of the merge zone. Every vehicle still on
+    2. Merge slot: the ramp is the line y = x tan(theta) (x < 0, theta the ramp angle); it comes
+       within `r_zone` (default R_safe) of the main road at x_c = -r_zone / tan(theta), the entry
+       of the merge zone. Every vehicle still on
        the ramp before x_c gives its arrival time t_k at x_c and, from its relative position, the
        ego's distance d to x_c (the ego's own position is clipped in the observation until
        x = -30 m). The free slots are the time intervals before the first arrival, between two
@@ -102,24 +134,27 @@ def gap_policy(
     4. Every other vehicle ahead caps u by the IDM law with desired gap min_gap + v headway_s + the
        closing-speed term with `comfort_brake`.
     """
-    tan, cos = np.tan(RAMP_ANGLE), np.cos(RAMP_ANGLE)
-    x_zone = -r_zone / tan
+    u_min, u_max = scales.u_min, scales.u_max
+    tan, cos = np.tan(scales.ramp_angle), np.cos(scales.ramp_angle)
+    x_zone = -(scales.r_safe if r_zone is None else r_zone) / tan
+    pos, vel = _core.POS_SCALE, _core.VEL_SCALE
+    n_ego, n_vehicle = len(EGO), len(VEHICLE)
 
     def act(obs: np.ndarray) -> np.ndarray:
         n = len(obs)
-        v = np.maximum(obs[:, 0] * V_SCALE, 0.1)[:, None]
-        others = obs[:, 4:].reshape(n, -1, 5)
-        dx, dy = others[..., 0] * POS_SCALE, others[..., 1] * POS_SCALE
-        dvx, dvy = others[..., 2] * REL_V_SCALE, others[..., 3] * REL_V_SCALE
-        present = others[..., 4] > 0.5
-        y = obs[:, 3:4] * LAT_SCALE + dy
+        v = np.maximum(obs[:, EGO["v"]] * scales.speed_scale, 0.1)[:, None]
+        others = obs[:, n_ego:].reshape(n, -1, n_vehicle)
+        dx, dy = others[..., VEHICLE["dx"]] * pos, others[..., VEHICLE["dy"]] * pos
+        dvx, dvy = others[..., VEHICLE["dvx"]] * vel, others[..., VEHICLE["dvy"]] * vel
+        present = others[..., VEHICLE["present"]] > 0.5
+        y = obs[:, EGO["d"], None] * _core.LAT_SCALE + dy
         on_ramp = present & (y < -0.5)
         x = y / tan  # on the ramp line
-        d_ego = x_zone - obs[:, 1:2] * POS_SCALE
+        d_ego = x_zone - obs[:, EGO["s"], None] * pos
         merging = on_ramp & (x < x_zone) & (d_ego > 0.0)
         t_ramp = np.where(merging, (x_zone - x) / cos / np.maximum(np.hypot(v + dvx, dvy), 0.1), np.inf)
 
-        u_cruise = np.clip(k_speed * (v_target - v), U_MIN, U_MAX)
+        u_cruise = np.clip(k_speed * (v_target - v), u_min, u_max)
         t_sorted = np.sort(t_ramp, axis=1)
         t_lo = np.concatenate([np.zeros((n, 1)), t_sorted + margin_s], axis=1)
         t_hi = np.concatenate([t_sorted - margin_s, np.full((n, 1), np.inf)], axis=1)
@@ -127,20 +162,20 @@ def gap_policy(
         d = np.maximum(d_ego, 0.0)
         u_slot = np.clip(u_cruise, _arrival_accel(d, v, t_hi), _arrival_accel(d, v, t_lo))
         with np.errstate(invalid="ignore"):  # inf - inf in invalid slots
-            miss = np.maximum(np.maximum(_arrival_time(d, v, U_MAX) - t_hi, t_lo - _arrival_time(d, v, U_MIN)), 0.0)
+            miss = np.maximum(np.maximum(_arrival_time(d, v, u_max) - t_hi, t_lo - _arrival_time(d, v, u_min)), 0.0)
         cost = np.where(valid, 1e3 * miss + np.abs(u_slot - u_cruise), np.inf)
         best = np.argmin(cost, axis=1)
         u = np.where(merging.any(axis=1), u_slot[np.arange(n), best], u_cruise[:, 0])
 
         near = present & ~merging
-        gap = np.hypot(dx, dy) - 5.0  # bumper gap, 5 m vehicle length
+        gap = np.hypot(dx, dy) - scales.vehicle_length  # bumper gap
         behind = near & (dx < 0.0) & (dvx > 0.0)
         u = np.maximum(u, np.where(behind, dvx**2 / (2.0 * np.maximum(gap, 0.1)), -np.inf).max(axis=1))
         ahead = near & (dx > 0.0)
-        s_star = min_gap + v * headway_s - v * dvx / (2.0 * np.sqrt(U_MAX * comfort_brake))
-        u_idm = U_MAX * (1.0 - (v / v_target) ** 4 - (np.maximum(s_star, 0.0) / np.maximum(gap, 0.1)) ** 2)
+        s_star = min_gap + v * headway_s - v * dvx / (2.0 * np.sqrt(u_max * comfort_brake))
+        u_idm = u_max * (1.0 - (v / v_target) ** 4 - (np.maximum(s_star, 0.0) / np.maximum(gap, 0.1)) ** 2)
         u = np.minimum(u, np.where(ahead, u_idm, np.inf).min(axis=1))
-        return accel_to_action(u)
+        return scales.to_action(u)
 
     return Policy("gap", act)
 
@@ -168,14 +203,14 @@ def _load_model_once(path: str) -> Policy:
     return load_model(path)
 
 
-def make_policy(spec: str, seed: int = 0) -> Policy:
-    """A baseline by name (random, constant, gap) or a trained model by path."""
+def make_policy(spec: str, seed: int = 0, scenario: Union[str, dict] = "random") -> Policy:
+    """A baseline by name (random, constant, gap) for `scenario`, or a trained model by path."""
     if spec == "random":
         return random_policy(seed)
     if spec == "constant":
-        return constant_policy()
+        return constant_policy(Scales.of(scenario))
     if spec == "gap":
-        return gap_policy()
+        return gap_policy(Scales.of(scenario))
     if Path(spec).exists():
         return _load_model_once(str(Path(spec).resolve()))
     raise ValueError(f"invalid policy {spec!r} (expected one of {BASELINES} or a path to a model.zip)")

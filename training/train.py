@@ -29,8 +29,8 @@ from stable_baselines3.common.vec_env import VecEnvWrapper, VecMonitor
 
 import safemerge as sm
 import safemerge.sb3
+from safemerge import _core
 
-FILTERS = ("adaptive", "paper", "fixed", "none")
 ALGOS = {"ppo": PPO, "sac": SAC}
 # Sized for 2 CPU cores and about a minute per 100k steps.
 HYPERPARAMS = {
@@ -186,9 +186,9 @@ def format_timings(t: dict) -> str:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--algo", default="ppo", choices=sorted(ALGOS))
-    p.add_argument("--filter", default="adaptive", choices=FILTERS)
+    p.add_argument("--filter", default="adaptive", choices=_core.FILTER_MODES)
     p.add_argument("--alpha", type=float, default=None, help="nominal alpha_bar (default: the scenario's)")
-    p.add_argument("--action", default="accel", choices=["accel", "accel_alpha"])
+    p.add_argument("--action", default="accel", choices=_core.ACTION_MODES)
     p.add_argument("--timesteps", type=positive_int, default=100_000)
     p.add_argument("--n-envs", type=positive_int, default=16)
     p.add_argument("--seed", type=int, default=0)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from . import _core
+
 
 def _demo(args) -> int:
     import numpy as np
@@ -13,7 +15,7 @@ def _demo(args) -> int:
 
     print(f"scenario {args.scenario!r}, nominal acceleration from the scenario, filter modes side by side\n")
     print(f"{'mode':<9} {'min dist [m]':>12} {'collision':>9} {'active steps':>12} {'infeasible':>10} {'max alpha':>9} {'alpha*dt>1':>10}")
-    for mode in ("none", "fixed", "paper", "adaptive"):
+    for mode in _core.FILTER_MODES:
         sim = sm.Simulator(args.scenario, sm.SafetyFilter(**{**sm.load_scenario(args.scenario)["filter"], "mode": mode}), seed=args.seed)
         tr = sim.rollout(None, args.steps)
         print(
@@ -47,6 +49,8 @@ def _count(text: str) -> int:
 
 
 def main(argv=None) -> int:
+    from .experiments.report import EXPERIMENTS, main as experiment_main
+
     p = argparse.ArgumentParser(prog="safemerge", description=__doc__)
     sub = p.add_subparsers(dest="cmd", required=True)
 
@@ -58,7 +62,7 @@ def main(argv=None) -> int:
 
     r = sub.add_parser("render", help="write a GIF of one episode")
     r.add_argument("--env", default="SafeMerge-v0")
-    r.add_argument("--filter", default="adaptive", choices=["adaptive", "paper", "fixed", "none"])
+    r.add_argument("--filter", default="adaptive", choices=_core.FILTER_MODES)
     r.add_argument("--policy", default="random", help="random, constant, or a path to a trained SB3 model")
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--steps", type=int, default=300)
@@ -71,15 +75,15 @@ def main(argv=None) -> int:
     b.set_defaults(func=_bench)
 
     e = sub.add_parser("experiment", help="reproduce an experiment of the paper's Section IV: print its tables, write its figures")
-    e.add_argument("name", choices=["validity", "fixed_vs_adaptive", "alpha", "initial_conditions", "beyond", "all"])
+    e.add_argument("name", choices=[*EXPERIMENTS, "all"])
     e.add_argument("--trials", type=_count, default=None, help="trials of the validity study (default: 400; beyond: 100000)")
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--out", default="docs/figures", help="directory for the PNG figures ('' to write none)")
-    e.add_argument("--chance", default="exact", choices=["exact", "paper", "all"], help="validity: chance-constraint form")
-    e.add_argument("--mode", default="adaptive", choices=["none", "fixed", "paper", "adaptive", "all"], help="validity: filter mode")
+    e.add_argument("--chance", default="exact", choices=[*_core.CHANCE_MODES, "all"], help="validity: chance-constraint form")
+    e.add_argument("--mode", default="adaptive", choices=[*_core.FILTER_MODES, "all"], help="validity: filter mode")
     e.add_argument("--alpha-range", type=float, nargs=2, default=None, metavar=("LO", "HI"), help="validity: range of the nominal alpha (default 0.1 1.0)")
     e.add_argument("--sample", type=int, default=60, help="validity: trials drawn in the figure")
-    e.set_defaults(func=lambda a: __import__("safemerge.experiments.report", fromlist=["main"]).main(a))
+    e.set_defaults(func=experiment_main)
 
     args = p.parse_args(argv)
     try:

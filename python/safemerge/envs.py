@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import textwrap
 from typing import Any, Optional, Sequence, Union
 
 import numpy as np
@@ -12,7 +13,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from . import _core
-from ._config import env_config, filter_overrides
+from ._config import core_configs
 
 _DOC = """
     ## Description
@@ -20,106 +21,162 @@ _DOC = """
     Highway on-ramp merging (Lyu, Luo, Dolan, "Probabilistic Safety-Assured Adaptive Merging
     Control for Autonomous Vehicles"). The ego drives on the main road (centre line y = 0, +x);
     human-driven vehicles come down a straight ramp that joins at the merge point x = 0 from below
-    at 15 degrees, and continue on the main road. Every vehicle's velocity carries Gaussian noise.
-    The agent chooses the *nominal* acceleration u_bar; the built-in chance-constrained CBF safety
-    filter (`filter="adaptive"`: the exact smallest feasible alpha over all vehicles) minimally
-    modifies it so that Pr(dh/dt + alpha*h >= 0) >= eta for every other vehicle, with
-    h = |p_e - p_m|^2 - r_safe^2. The agent learns only the planner; safety comes from the filter.
+    at {ramp_angle_deg:g} degrees, and continue on the main road. Every vehicle's velocity carries
+    Gaussian noise. The agent chooses the *nominal* acceleration u_bar; the built-in
+    chance-constrained CBF safety filter (`filter="adaptive"`: the exact smallest feasible alpha
+    over all vehicles) minimally modifies it so that Pr(dh/dt + alpha*h >= 0) >= eta for every
+    other vehicle, with h = |p_e - p_m|^2 - r_safe^2. The agent learns only the planner; safety
+    comes from the filter (docs/design.md).
 
     ## Action Space
 
     `Box(-1, 1, (1,), float32)` with `action="accel"`: component 0 maps linearly to
-    u_bar in [U_min, U_max] = [-5, 3] m/s^2. With `action="accel_alpha"` the shape is `(2,)` and
-    component 1 maps linearly to the nominal alpha_bar in `alpha_range` (default [0, 1] 1/s), the
-    upper level of the paper's bi-level problem (the driving style). The range is kept small on
-    purpose: with a large alpha_bar the filter acts late, alpha*dt can pass 1 (the discrete-time
-    guarantee no longer holds), and episodes end in collisions even behind the adaptive filter.
-    Even in [0, 1] the filter is not collision-free on every start: rare squeezes between a ramp
-    vehicle coming from behind and a slower lead vehicle collide whatever the policy does (the
-    README's "Training and evaluation" section gives the measured rates and the command behind
-    them; docs/design.md explains the mechanism). Finite values outside [-1, 1] are clipped; NaN
-    or inf raise `ValueError` and leave the env unchanged.
+    u_bar in [U_min, U_max] = [{u_min:g}, {u_max:g}] m/s^2. With `action="accel_alpha"` the shape
+    is `(2,)` and component 1 maps linearly to the nominal alpha_bar in `alpha_range` (default
+    {alpha_range} 1/s), the upper level of the paper's bi-level problem (the driving style). The
+    range is kept small on purpose: with a large alpha_bar the filter acts late, alpha*dt can pass
+    1 (the discrete-time guarantee no longer holds), and episodes end in collisions even behind the
+    adaptive filter. Even in the default range the filter is not collision-free on every start:
+    rare squeezes between a ramp vehicle coming from behind and a slower lead vehicle collide
+    whatever the policy does (the README's "Training and evaluation" section gives the measured
+    rates and the command behind them; docs/design.md explains the mechanism). Finite values
+    outside [-1, 1] are clipped; NaN or inf raise `ValueError` and leave the env unchanged.
 
     ## Observation Space
 
-    `Box(-1, 1, (4 + 5*K,), float32)`, K = `k_nearest` (default 4), every element clipped to [-1, 1]:
+    `Box(-1, 1, ({n_ego} + {n_vehicle}*K,), float32)`, K = `k_nearest` (default {k_nearest}), every
+    element clipped to [-1, 1]:
 
-    | Index       | Observation                                               | Scale          |
-    |-------------|-----------------------------------------------------------|----------------|
-    | 0           | ego speed                                                 | / v_max (40)   |
-    | 1           | ego path coordinate s (0 at the merge point; the merge zone ends at 120 m) | / 150 m |
-    | 2           | previous applied acceleration u                           | / max(|U_min|, U_max) |
-    | 3           | ego lateral offset d                                      | / 4 m          |
-    | 4 + 5k      | x of the k-th nearest other vehicle relative to the ego   | / 150 m        |
-    | 5 + 5k      | y of it relative to the ego                               | / 150 m        |
-    | 6 + 5k      | its x velocity relative to the ego                        | / 30 m/s       |
-    | 7 + 5k      | its y velocity relative to the ego                        | / 30 m/s       |
-    | 8 + 5k      | presence flag (1 if the slot holds a vehicle, else 0; the slot is then all 0) | |
+{obs_table}
 
     ## Rewards
 
     Per step, with U = max(|U_min|, U_max) and the applied u:
     `w_speed*(1 - |v - target_speed|/target_speed) - w_accel*(u/U)^2 - w_jerk*((u - u_prev)/U)^2
     - w_intervention*|u - u_bar|/U`, minus `collision_penalty` on collision, plus
-    `success_bonus` on success. Defaults: target_speed = 25 m/s, w_speed = 0.1, w_accel = 0.02,
-    w_jerk = 0.02, w_intervention = 0.05, collision_penalty = 10, success_bonus = 5; override any of
-    them by these names with `reward={...}` (an unknown name raises `ValueError`).
+    `success_bonus` on success. Override any of the weights by these names with `reward={{...}}`
+    (an unknown name raises `ValueError`). Defaults:
+
+{reward}
 
     ## Starting State
 
-    `SafeMerge-v0`: ego on the main road at s in [-90, -50] m, v in [16, 24] m/s; 1 to 3 merging
-    vehicles, the first at s in [-80, -40] m, bumper gaps in [12, 35] m, a common speed in [16, 24]
-    m/s (each +-1 m/s), noise standard deviation in [0.05, 0.3] m/s per axis; with probability 0.3
-    a main-road lead vehicle 30 to 60 m ahead at 18 to 25 m/s (see `envs/random.toml`). Starts are
-    resampled until recoverable: every distance above r_safe + one vehicle length, a finite
-    smallest feasible alpha, and along the path every vehicle escapable at U_max (if behind) or
-    yieldable at U_min (if ahead) with r_safe to spare; after `max_tries` draws (100) without one,
-    the last draw is used. The nominal alpha_bar is 0.5. The
-    paper-scenario ids start from their scenario file in `envs/paper/`.
+    `SafeMerge-v0` (`envs/random.toml`): ego on the main road at s in {ego_s} m, v in {ego_v} m/s;
+    {n_merging} merging vehicles, the first at s in {first_s} m, bumper gaps in {gap} m, a common
+    speed in {merging_v} m/s (each +-1 m/s), noise standard deviation in {noise_std} m/s per axis;
+    with probability {lead_prob:g} a main-road lead vehicle {lead_gap} m ahead at {lead_v} m/s.
+    Starts are resampled until recoverable: every distance above r_safe + one vehicle length, a
+    finite smallest feasible alpha, and along the path every vehicle escapable at U_max (if behind)
+    or yieldable at U_min (if ahead) with r_safe to spare; after `max_tries` draws ({max_tries})
+    without one, the last draw is used. The nominal alpha_bar is {alpha:g}. The paper-scenario ids
+    start from their scenario file in `envs/paper/`.
 
     ## Episode End
 
-    Terminated on a collision (centre distance below the vehicle length, 5 m) or on success (the ego
-    passes the end of the merge zone, s = 120 m). Truncated by Gymnasium's `TimeLimit` after
-    `max_episode_steps`: each id registers its scenario's `steps` (300 steps of 0.1 s for
-    `SafeMerge-v0`); `gymnasium.make(..., max_episode_steps=K)` changes it, and `scenario=` does
-    not (the id's value stays). The vector env truncates itself at the same count.
+    Terminated on a collision (centre distance below the vehicle length, {vehicle_length:g} m) or on
+    success (the ego passes the end of the merge zone, s = {merge_end:g} m). Truncated by
+    Gymnasium's `TimeLimit` after `max_episode_steps`: each id registers its scenario's `steps`
+    ({steps} steps of {dt:g} s for `SafeMerge-v0`); `gymnasium.make(..., max_episode_steps=K)`
+    changes it, and `scenario=` does not (the id's value stays). The vector env truncates itself
+    at the same count.
 
     ## Arguments
 
     ```python
-    gymnasium.make("SafeMerge-v0", filter="adaptive", alpha=None, eta=None, r_safe=None,
-                   chance=None, scenario="random", action="accel", render_mode=None,
-                   reward=None, k_nearest=4, alpha_range=(0.0, 1.0))
+    gymnasium.make("SafeMerge-v0", scenario="random", render_mode=None,
+                   {signature}
     ```
 
-    * `filter`: "adaptive" (default), "paper" (Algorithm 1 as printed), "fixed" (alpha = alpha_bar),
-      "none" (u_bar clipped to the bounds, no safety).
-    * `alpha`, `eta`, `r_safe`, `chance` ("exact" or "paper"): override the scenario's filter settings.
+{filter_item}
+    * `alpha`, `eta`, `r_safe`, `chance` ({chance_modes}): override the scenario's filter settings.
     * `scenario`: an embedded name, a path to a TOML file, or a dict. A dict is a whole scenario
       (the schema in the README): the fields it leaves out take the built-in defaults, not those
       of the id's scenario.
-    * `action`: "accel" or "accel_alpha".
+    * `action`: {action_modes}.
     * `render_mode`: "rgb_array" or "human" (the vector env: "rgb_array").
     * `reward`: a dict of reward weights by the names under Rewards.
-    * `k_nearest`: how many nearest other vehicles the observation holds (1 to 16).
+    * `k_nearest`: how many nearest other vehicles the observation holds (1 to {max_k_nearest}).
     * `alpha_range`: the range of alpha_bar that `action="accel_alpha"` maps onto (0 <= lo < hi).
 
-    `info` at every step: `u_nominal`, `u_safe`, `alpha`, `alpha_min`, `filter_active`, `feasible`,
-    `alpha_dt_exceeds`, `min_distance`, `cost` (1.0 when a distance is below r_safe), `collision`,
-    `success`.
+    An unknown keyword or a bad value raises `ValueError` naming the keyword.
+
+    `info` at every step (`cost` is 1.0 when a distance is below r_safe, else 0.0):
+
+{info_keys}
 
     ## Vectorized environment
 
     `gymnasium.make_vec("SafeMerge-v0", num_envs=N, vectorization_mode="vector_entry_point")`
     returns a `SafeMergeVectorEnv` that steps all N envs in one call into Rust (rayon, GIL
-    released), autoreset mode NEXT_STEP, `info` a dict of arrays. Env i of a batch seeded with s is
-    the single env seeded with s + i. For SB3: `safemerge.sb3.make_vec_env(N)`.
+    released), autoreset mode NEXT_STEP, `info` a dict of arrays (each key with a "_" + key mask).
+    Env i of a batch seeded with s is the single env seeded with s + i. For SB3:
+    `safemerge.sb3.make_vec_env(N)`.
 
     ## Version History
 
     * v0: Initial version.
 """
+
+
+def _names(names) -> str:
+    """'"a" or "b"', or 'one of "a", "b", "c"'."""
+    quoted = [f'"{n}"' for n in names]
+    return " or ".join(quoted) if len(quoted) == 2 else "one of " + ", ".join(quoted)
+
+
+def _wrap(text: str, indent: str = "    ", subsequent: Optional[str] = None) -> str:
+    return textwrap.fill(text, width=100, initial_indent=indent, subsequent_indent=indent if subsequent is None else subsequent, break_on_hyphens=False)
+
+
+def _range(lo_hi) -> str:
+    return f"[{lo_hi[0]:g}, {lo_hi[1]:g}]"
+
+
+def _obs_table() -> str:
+    """The observation table, from the core's layout (`_core.OBS_EGO_FIELDS`, `OBS_VEHICLE_FIELDS`)."""
+    n = len(_core.OBS_EGO_FIELDS)
+    rows = [(str(i), desc, scale) for i, (_, desc, scale) in enumerate(_core.OBS_EGO_FIELDS)]
+    rows += [(f"{n + j} + {len(_core.OBS_VEHICLE_FIELDS)}k", desc, scale) for j, (_, desc, scale) in enumerate(_core.OBS_VEHICLE_FIELDS)]
+    rows = [("Index", "Observation", "Scale")] + rows
+    widths = [max(len(r[c]) for r in rows) for c in range(3)]
+
+    def line(r):
+        return "    | " + " | ".join(x.ljust(w) for x, w in zip(r, widths)) + " |"
+
+    return "\n".join([line(rows[0]), "    |" + "|".join("-" * (w + 2) for w in widths) + "|"] + [line(r) for r in rows[1:]])
+
+
+def _doc() -> str:
+    """`_DOC` with every name, layout and default filled in from the core and `envs/random.toml`."""
+    f, e = _core.configs_from_keywords({})
+    scn = _core.load_scenario("random")
+    flt, rnd = scn["filter"], scn["random"]
+    keywords = {"filter": f["mode"], **{k: None for k in _core.FILTER_KEYWORDS if k != "filter"}, **e}
+    keywords["reward"] = None  # the defaults are listed under Rewards
+    keywords["alpha_range"] = tuple(e["alpha_range"])
+    signature = textwrap.fill(
+        ", ".join(f"{k}={keywords[k]!r}" for k in (*_core.FILTER_KEYWORDS, *_core.ENV_KEYWORDS)) + ")",
+        width=96, initial_indent=" " * 19, subsequent_indent=" " * 19,
+    ).strip()
+    return _DOC.format(
+        ramp_angle_deg=scn["road"]["ramp_angle_deg"], merge_end=scn["road"]["merge_end"],
+        vehicle_length=scn["road"]["vehicle_length"], steps=scn["steps"], dt=flt["dt"],
+        u_min=flt["u_min"], u_max=flt["u_max"], alpha=flt["alpha"],
+        alpha_range=_range(e["alpha_range"]), k_nearest=e["k_nearest"], max_k_nearest=_core.MAX_K_NEAREST,
+        n_ego=len(_core.OBS_EGO_FIELDS), n_vehicle=len(_core.OBS_VEHICLE_FIELDS), obs_table=_obs_table(),
+        reward=_wrap(", ".join(f"{k} = {v:g}" for k, v in e["reward"].items()) + "."),
+        ego_s=_range(rnd["ego_s"]), ego_v=_range(rnd["ego_v"]), first_s=_range(rnd["first_s"]), gap=_range(rnd["gap"]),
+        merging_v=_range(rnd["merging_v"]), noise_std=_range(rnd["noise_std"]), lead_prob=rnd["lead_prob"],
+        lead_gap=_range(rnd["lead_gap"]), lead_v=_range(rnd["lead_v"]), max_tries=rnd["max_tries"],
+        n_merging=f"{rnd['n_merging'][0]} to {rnd['n_merging'][1]}",
+        signature=signature,
+        filter_item=_wrap(f'* `filter`: {_names(_core.FILTER_MODES)} (default "{f["mode"]}"; what each does: the README, "The filter alone").', "    ", "      "),
+        chance_modes=_names(_core.CHANCE_MODES), action_modes=_names(_core.ACTION_MODES),
+        info_keys=_wrap(", ".join(f"`{k}`" for k in _core.INFO_KEYS) + "."),
+    )
+
+
+_DOC = _doc()
 
 
 def _seed_from(rng: np.random.Generator) -> int:
@@ -131,29 +188,12 @@ class SafeMergeEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
 
-    def __init__(
-        self,
-        scenario: Union[str, dict, Any] = "random",
-        filter: str = "adaptive",
-        alpha: Optional[float] = None,
-        eta: Optional[float] = None,
-        r_safe: Optional[float] = None,
-        chance: Optional[str] = None,
-        action: str = "accel",
-        render_mode: Optional[str] = None,
-        reward: Optional[dict] = None,
-        k_nearest: int = 4,
-        alpha_range: tuple = (0.0, 1.0),
-    ):
+    def __init__(self, scenario: Union[str, dict, Any] = "random", render_mode: Optional[str] = None, **keywords: Any):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"invalid value for `render_mode`: {render_mode!r} (expected one of {self.metadata['render_modes']} or None)")
-        self._core = _core.MergeEnv(
-            scenario,
-            filter_overrides(filter, alpha, eta, r_safe, chance),
-            # Truncation is Gymnasium's TimeLimit wrapper alone, as for CartPole.
-            env_config(action, alpha_range, k_nearest, reward, time_limit=False),
-            0,
-        )
+        f, e = core_configs(**keywords)
+        # Truncation is Gymnasium's TimeLimit wrapper alone, as for CartPole.
+        self._core = _core.MergeEnv(scenario, f, {**e, "time_limit": False}, 0)
         self.render_mode = render_mode
         # One frame per step, played at real time (dt is the scenario's).
         self.metadata = {**type(self).metadata, "render_fps": round(1.0 / self._core.filter_config()["dt"])}
@@ -219,17 +259,9 @@ class SafeMergeVectorEnv(VectorEnv):
         self,
         num_envs: int = 1,
         scenario: Union[str, dict, Any] = "random",
-        filter: str = "adaptive",
-        alpha: Optional[float] = None,
-        eta: Optional[float] = None,
-        r_safe: Optional[float] = None,
-        chance: Optional[str] = None,
-        action: str = "accel",
         render_mode: Optional[str] = None,
-        reward: Optional[dict] = None,
-        k_nearest: int = 4,
-        alpha_range: tuple = (0.0, 1.0),
         max_episode_steps: Optional[int] = None,
+        **keywords: Any,
     ):
         if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"invalid value for `num_envs`: {num_envs!r} (expected an int >= 1)")
@@ -237,14 +269,7 @@ class SafeMergeVectorEnv(VectorEnv):
             raise ValueError(f"invalid value for `render_mode`: {render_mode!r} (expected 'rgb_array' or None)")
         if max_episode_steps is not None:
             scenario = _with_steps(scenario, max_episode_steps)
-        self._core = _core.BatchEnv(
-            int(num_envs),
-            scenario,
-            filter_overrides(filter, alpha, eta, r_safe, chance),
-            env_config(action, alpha_range, k_nearest, reward),
-            0,
-            "next_step",
-        )
+        self._core = _core.BatchEnv(int(num_envs), scenario, *core_configs(**keywords), 0, "next_step")
         self.num_envs = int(num_envs)
         self.render_mode = render_mode
         self.single_action_space = spaces.Box(-1.0, 1.0, (self._core.action_dim,), np.float32)

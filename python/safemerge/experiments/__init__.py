@@ -22,8 +22,6 @@ from .report import main, validity_table
 from .studies import (
     ALPHAS,
     CASE_ALPHAS,
-    CHANCES,
-    MODES,
     PAPER_SLOTS,
     SLOTS,
     SWEEP_ALPHA_RANGE,

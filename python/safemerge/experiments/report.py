@@ -10,7 +10,8 @@ from typing import Any, Callable, Optional, Sequence
 import numpy as np
 
 from .figures import plot_alpha, plot_alpha_sweep, plot_fixed_vs_adaptive, plot_initial_conditions, plot_validity, plot_validity_grid
-from .studies import CHANCES, MODES, VALIDITY_ALPHA_RANGE, alpha_effect, alpha_sweep, beyond, fixed_vs_adaptive, initial_conditions, validity, validity_traces
+from .. import _core
+from .studies import VALIDITY_ALPHA_RANGE, alpha_effect, alpha_sweep, beyond, fixed_vs_adaptive, initial_conditions, validity, validity_traces
 
 
 def _table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
@@ -49,8 +50,8 @@ def _print(*a):
 
 
 def _run_validity(args) -> None:
-    modes = MODES if args.mode == "all" else (args.mode,)
-    chances = CHANCES if args.chance == "all" else (args.chance,)
+    modes = _core.FILTER_MODES if args.mode == "all" else (args.mode,)
+    chances = _core.CHANCE_MODES if args.chance == "all" else (args.chance,)
     trials = 400 if args.trials is None else args.trials
     ar = tuple(args.alpha_range) if args.alpha_range else VALIDITY_ALPHA_RANGE
     studies, panels = [], []
@@ -138,13 +139,17 @@ def _run_beyond(args) -> None:
         _print(f"figure: {plot_alpha_sweep(sweep, Path(args.out) / 'alpha_sweep.png')}")
 
 
+#: `safemerge experiment NAME`: the experiments in the order `all` runs them.
+EXPERIMENTS = {"validity": _run_validity, "fixed_vs_adaptive": _run_fixed, "alpha": _run_alpha, "initial_conditions": _run_cases, "beyond": _run_beyond}
+
+
 def main(args) -> int:
     """`safemerge experiment NAME`: prints the tables (Markdown) and writes the figures to --out."""
     if args.out:
         Path(args.out).mkdir(parents=True, exist_ok=True)
-    which = ["validity", "fixed_vs_adaptive", "alpha", "initial_conditions", "beyond"] if args.name == "all" else [args.name]
+    which = list(EXPERIMENTS) if args.name == "all" else [args.name]
     t0 = time.perf_counter()
     for name in which:
-        {"validity": _run_validity, "fixed_vs_adaptive": _run_fixed, "alpha": _run_alpha, "initial_conditions": _run_cases, "beyond": _run_beyond}[name](args)
+        EXPERIMENTS[name](args)
     _print(f"\n(total {time.perf_counter() - t0:.1f} s)")
     return 0

@@ -15,8 +15,6 @@ import numpy as np
 
 from .. import _core
 
-MODES = ("none", "fixed", "paper", "adaptive")
-CHANCES = ("exact", "paper")
 #: ᾱ range of the validity test (the paper gives none; the claim holds for this range, see docs).
 VALIDITY_ALPHA_RANGE = (0.1, 1.0)
 #: ᾱ range of the sweep that shows where the claim stops holding.
@@ -179,8 +177,8 @@ def validity_traces(n: int = 60, seed: int = 0, chance: str = "exact", mode: str
     return out
 
 
-def validity_grid(trials: int, seed: int = 0, modes=MODES, chances=CHANCES, progress: bool = False, **kw) -> list:
-    """The validity study for every filter mode and chance form."""
+def validity_grid(trials: int, seed: int = 0, modes=_core.FILTER_MODES, chances=_core.CHANCE_MODES, progress: bool = False, **kw) -> list:
+    """The validity study for every filter mode and chance form (`_core.FILTER_MODES`, `CHANCE_MODES`)."""
     return [validity(trials, seed, chance=c, mode=m, progress=progress, **kw) for m in modes for c in chances]
 
 
