@@ -48,7 +48,7 @@ class Scales:
 
     @property
     def speed_scale(self) -> float:
-        """The observed ego speed times this is the speed (m/s)."""
+        """The observed ego speed times this is the speed (m/s): the core divides by v_max, at least 1."""
         return max(self.v_max, 1.0)
 
     def to_action(self, u: np.ndarray) -> np.ndarray:
@@ -69,8 +69,6 @@ class Policy:
 
     def env_configs(self, filter_mode: str) -> tuple[dict, dict]:
         """The (filter, env) dicts of the core for this policy under `filter_mode`."""
-        import safemerge as sm
-
         return sm.core_configs(filter=filter_mode, action=self.action, **self.env_kwargs)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
