@@ -2,8 +2,8 @@
 
 use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion};
 use safemerge_core::{
-    Agent, Autoreset, BatchEnv, EnvConfig, FilterConfig, FilterInput, FilterStep, MergeEnv,
-    SafetyFilter, Scenario, Vec2,
+    Agent, Autoreset, BatchEnv, EnvConfig, FilterConfig, FilterInput, FilterMode, FilterStep,
+    MergeEnv, SafetyFilter, Scenario, Vec2,
 };
 
 /// M other vehicles spread around the ego, some ahead, some behind, on the ramp and the main road.
@@ -34,16 +34,28 @@ fn filter_once(flt: &mut SafetyFilter, ego: &Agent, others: &[Agent]) -> FilterS
 }
 
 fn filter_1d(c: &mut Criterion) {
-    let mut g = c.benchmark_group("filter_1d_adaptive");
-    let ego = Agent::new(Vec2::new(0.0, 0.0), Vec2::new(20.0, 0.0));
-    for m in [1usize, 3, 8] {
-        let os = others(m);
-        let mut flt = SafetyFilter::new(FilterConfig::default()).unwrap();
-        g.bench_with_input(BenchmarkId::from_parameter(m), &m, |b, _| {
-            b.iter(|| filter_once(&mut flt, &ego, &os))
-        });
+    for mode in [FilterMode::Adaptive, FilterMode::Backup] {
+        let mut g = c.benchmark_group(format!("filter_1d_{}", mode.name()));
+        let ego = Agent::new(Vec2::new(0.0, 0.0), Vec2::new(20.0, 0.0));
+        for m in [1usize, 3, 8] {
+            let os = others(m);
+            let mut flt = SafetyFilter::new(FilterConfig {
+                mode,
+                ..FilterConfig::default()
+            })
+            .unwrap();
+            g.bench_with_input(BenchmarkId::from_parameter(m), &m, |b, _| {
+                b.iter(|| filter_once(&mut flt, &ego, &os))
+            });
+        }
+        g.finish();
     }
-    g.finish();
+}
+
+fn random_scenario(mode: FilterMode) -> Scenario {
+    let mut scn = Scenario::named("random").unwrap();
+    scn.filter.mode = mode;
+    scn
 }
 
 /// The infeasible path: fixed α = 1 against a squeeze (one vehicle ahead, one behind) that no
@@ -56,7 +68,7 @@ fn filter_least_violation(c: &mut Criterion) {
         Agent::new(Vec2::new(60.0, -3.0), Vec2::new(20.0, 0.0)),
     ];
     let mut flt = SafetyFilter::new(FilterConfig {
-        mode: safemerge_core::FilterMode::Fixed,
+        mode: FilterMode::Fixed,
         ..FilterConfig::default()
     })
     .unwrap();
@@ -75,24 +87,33 @@ fn filter_planar(c: &mut Criterion) {
 }
 
 fn env_step(c: &mut Criterion) {
-    let scn = Scenario::named("random").unwrap();
-    let mut env = MergeEnv::new(scn, EnvConfig::default(), 0).unwrap();
-    let mut obs = vec![0.0f32; env.obs_dim()];
-    env.reset(Some(0), &mut obs);
-    c.bench_function("env_step", |b| {
-        b.iter(|| {
-            let tr = env.step_unchecked(black_box(&[0.3]), &mut obs);
-            if tr.terminated || tr.truncated {
-                env.reset(None, &mut obs);
-            }
-        })
-    });
+    for (name, mode) in [
+        ("env_step", FilterMode::Adaptive),
+        ("env_step_backup", FilterMode::Backup),
+    ] {
+        let mut env = MergeEnv::new(random_scenario(mode), EnvConfig::default(), 0).unwrap();
+        let mut obs = vec![0.0f32; env.obs_dim()];
+        env.reset(Some(0), &mut obs);
+        c.bench_function(name, |b| {
+            b.iter(|| {
+                let tr = env.step_unchecked(black_box(&[0.3]), &mut obs);
+                if tr.terminated || tr.truncated {
+                    env.reset(None, &mut obs);
+                }
+            })
+        });
+    }
 }
 
 fn batch_step(c: &mut Criterion) {
-    let mut g = c.benchmark_group("batch_step");
-    for n in [64usize, 1024, 4096] {
-        let scn = Scenario::named("random").unwrap();
+    batch_step_mode(c, "batch_step", FilterMode::Adaptive, &[64, 1024, 4096]);
+    batch_step_mode(c, "batch_step_backup", FilterMode::Backup, &[4096]);
+}
+
+fn batch_step_mode(c: &mut Criterion, group: &str, mode: FilterMode, sizes: &[usize]) {
+    let mut g = c.benchmark_group(group);
+    for &n in sizes {
+        let scn = random_scenario(mode);
         let mut env = BatchEnv::new(n, scn, EnvConfig::default(), 0, Autoreset::NextStep).unwrap();
         let mut buf = env.buffers();
         let actions = vec![0.3; n];
