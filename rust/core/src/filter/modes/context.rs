@@ -120,6 +120,31 @@ impl Context<'_> {
         pair_term(e, dir, m, self.cfg.dt, self.cfg.r_safe, self.kz)
     }
 
+    /// z = Φ⁻¹(η) (`kz` is k·z).
+    pub fn z(&self) -> f64 {
+        self.kz / self.cfg.chance.factor()
+    }
+
+    /// The ego one step ahead under the mean dynamics with acceleration `u` along its
+    /// direction: v⁺ = v + u·Δt·t_e, p⁺ = p + v⁺·Δt (no noise, no speed limits).
+    pub fn ego_after(&self, u: f64) -> Agent {
+        let dt = self.cfg.dt;
+        let mut e = *self.input.ego;
+        e.vel += self.input.dir * (u * dt);
+        e.pos += e.vel * dt;
+        e
+    }
+
+    /// Other vehicle `i` one step ahead under the mean dynamics with its known or predicted
+    /// acceleration (zero by default).
+    pub fn other_after(&self, i: usize) -> Agent {
+        let dt = self.cfg.dt;
+        let mut m = self.input.others[i];
+        m.vel += m.acc * dt;
+        m.pos += m.vel * dt;
+        m
+    }
+
     /// The ego's predicted route: the input's, else straight along its direction.
     pub fn ego_route(&self) -> Route {
         match &self.input.routes {

@@ -34,17 +34,13 @@ impl Rule for Paper {
 /// max_m α_feasible (−∞ without one). Vehicles with predicted h ≤ 0 have no boundary value and
 /// are skipped, as the paper does not treat them.
 fn predict_alpha(ctx: &Context<'_>, u: f64) -> f64 {
-    let (inp, dt) = (ctx.input, ctx.cfg.dt);
-    let mut ego = *inp.ego;
-    ego.vel += inp.dir * (u * dt);
-    ego.pos += ego.vel * dt;
-    let (lo, hi) = ctx.cfg.effective_bounds(ego.vel.dot(&inp.dir));
+    let ego = ctx.ego_after(u);
+    let dir = &ctx.input.dir;
+    let (lo, hi) = ctx.cfg.effective_bounds(ego.vel.dot(dir));
     let mut next = f64::NEG_INFINITY;
-    for m in inp.others {
-        let mut mp = *m;
-        mp.vel += m.acc * dt;
-        mp.pos += mp.vel * dt;
-        let (fea, _) = ctx.pair_term(&ego, &inp.dir, &mp).boundary_alphas(lo, hi);
+    for i in 0..ctx.input.others.len() {
+        let m = ctx.other_after(i);
+        let (fea, _) = ctx.pair_term(&ego, dir, &m).boundary_alphas(lo, hi);
         if fea.is_finite() {
             next = next.max(fea);
         }
