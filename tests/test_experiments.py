@@ -6,8 +6,8 @@ import pytest
 from safemerge import experiments as ex
 
 
-def test_validity_adaptive_has_no_violations_and_separates_causes():
-    r = ex.validity(trials=300, seed=0, mode="adaptive", chance="exact", columns=True)
+def test_validity_backup_has_no_violations_and_separates_causes():
+    r = ex.validity(trials=300, seed=0, mode="backup", chance="exact", columns=True)
     s = r["summary"]
     assert s["trials"] == 300 and s["unrecoverable_starts"] == 0
     assert s["collisions"] == 0 and s["violation_trials"] == 0
@@ -15,6 +15,8 @@ def test_validity_adaptive_has_no_violations_and_separates_causes():
     col = r["columns"]
     assert np.all((col["alpha_nominal"] >= 0.1) & (col["alpha_nominal"] < 1.0))
     assert len(np.unique(col["ego_s0"])) == 300  # every trial has its own start
+    # The one-step CBF loses some of these starts, every one of which has a way out.
+    assert ex.validity(trials=300, seed=0, mode="adaptive")["summary"]["collisions"] > 0
     # No filter: collisions, every one of them counted exactly once.
     none = ex.validity(trials=300, seed=0, mode="none")["summary"]
     assert none["collisions"] > 0

@@ -28,7 +28,7 @@ def test_main_job_quick(tmp_path):
     policies = {r["policy"] for r in rows}
     assert policies == {"random", "constant", "gap", "ppo_adaptive", "ppo_none"}
     for policy in policies:
-        assert cell[(policy, "adaptive")]["collision_rate"] == 0.0, policy
+        assert cell[(policy, "backup")]["collision_rate"] == 0.0, policy
     assert cell[("random", "none")]["collision_rate"] > 0.0
     for run in ("ppo_adaptive", "ppo_none"):
         t = json.loads((tmp_path / run / "config.json").read_text())["timings"]

@@ -13,7 +13,7 @@ __version__: str
 
 # Names and layouts defined once in the Rust core.
 FILTER_MODES: tuple[str, ...]
-"""The filter modes, core order: ("none", "fixed", "paper", "adaptive")."""
+"""The filter modes, core order: ("none", "fixed", "paper", "adaptive", "backup")."""
 CHANCE_MODES: tuple[str, ...]
 """The chance-constraint forms: ("exact", "paper")."""
 INFEASIBLE_MODES: tuple[str, ...]
@@ -44,7 +44,11 @@ MAX_K_NEAREST: int
 """The largest `k_nearest`."""
 
 class FilterResult:
-    """One filter call's result. Fields a filter rule adds to its decision are attributes too."""
+    """One filter call's result. Fields a filter rule adds to its decision are attributes too:
+    `backup` (mode "backup": the committed backup maneuver, 0 none, 1 stop, 2 fastest, 3 + m
+    follow vehicle m), `backup_accepted` (the adaptive action was applied unchanged) and
+    `backup_min_distance` (the smallest predicted distance along the applied plan; +inf in
+    other modes)."""
 
     u: Union[float, npt.NDArray[np.float64]]
     alpha: float
@@ -77,6 +81,8 @@ class SafetyFilter:
         v_min: float = 0.0,
         v_max: float = 40.0,
         infeasible: str = "least_violation",
+        backup_horizon: float = 12.0,
+        backup_margin: float = 0.5,
     ) -> None: ...
     def filter(
         self,

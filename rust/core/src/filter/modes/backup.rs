@@ -18,8 +18,7 @@ impl Rule for Backup {
 
     fn decide(&mut self, ctx: &Context<'_>) -> FilterStep {
         let first = Adaptive.decide(ctx);
-        let z = ctx.kz / ctx.cfg.chance.factor();
-        let (ego, v) = lookahead::predict(ctx.input, z, ctx.cfg.dt, &mut self.tracks);
+        let (ego, v) = lookahead::predict(ctx.input, ctx.z(), ctx.cfg.dt, &mut self.tracks);
         let scene = Scene {
             ego,
             v,
