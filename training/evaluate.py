@@ -46,47 +46,60 @@ METRICS = {
 }
 
 
-def run_cell(policy: Policy, filter_mode: str, episodes: int, seed: int, scenario: str = "random") -> dict:
-    """The metrics of `policy` under `filter_mode` over `episodes` seeded episodes."""
+def run_episodes(policy: Policy, filter_mode: str, episodes: int, seed: int, scenario: str = "random") -> dict:
+    """Per-episode outcomes of `policy` under `filter_mode` over `episodes` seeded episodes (env i
+    seeded seed + i, its first episode only), with the per-step sums the metrics pool."""
     env = sm.BatchEnv(episodes, scenario, *policy.env_configs(filter_mode), seed, "same_step")
-    dt = float(sm.load_scenario(scenario)["filter"]["dt"])
     speed_scale = Scales.of(scenario).speed_scale
     obs = env.reset(seed)
     active = np.ones(episodes, dtype=bool)
-    steps = np.zeros(episodes)
-    ret = np.zeros(episodes)
-    collision = np.zeros(episodes, dtype=bool)
-    success = np.zeros(episodes, dtype=bool)
-    violation = np.zeros(episodes, dtype=bool)
+    out = {
+        "steps": np.zeros(episodes),
+        "return": np.zeros(episodes),
+        "collision": np.zeros(episodes, dtype=bool),
+        "success": np.zeros(episodes, dtype=bool),
+        "violation": np.zeros(episodes, dtype=bool),
+        "min_distance": np.full(episodes, np.inf),
+    }
     speed = du = filter_active = infeasible = 0.0
     while active.any():
         obs, reward, terminated, truncated, final_obs, was_reset, info = env.step(policy(obs))
         a = active
         after = np.where(was_reset[:, None], final_obs, obs)
-        steps += a
-        ret += np.where(a, reward, 0.0)
-        collision |= a & info["collision"]
-        success |= a & info["success"]
-        violation |= a & (info["cost"] > 0.0)
+        out["steps"] += a
+        out["return"] += np.where(a, reward, 0.0)
+        out["collision"] |= a & info["collision"]
+        out["success"] |= a & info["success"]
+        out["violation"] |= a & (info["cost"] > 0.0)
+        out["min_distance"] = np.where(a, np.minimum(out["min_distance"], info["min_distance"]), out["min_distance"])
         speed += (after[a, EGO["v"]] * speed_scale).sum()
         du += np.abs(info["u_safe"][a] - info["u_nominal"][a]).sum()
         filter_active += info["filter_active"][a].sum()
         infeasible += (~info["feasible"][a]).sum()
         active = a & ~(terminated | truncated)
+    out.update(speed_sum=speed, abs_du_sum=du, filter_active_sum=filter_active, infeasible_sum=infeasible)
+    return out
+
+
+def run_cell(policy: Policy, filter_mode: str, episodes: int, seed: int, scenario: str = "random") -> dict:
+    """The metrics of `policy` under `filter_mode` over `episodes` seeded episodes."""
+    r = run_episodes(policy, filter_mode, episodes, seed, scenario)
+    dt = float(sm.load_scenario(scenario)["filter"]["dt"])
+    steps, success = r["steps"], r["success"]
     total = steps.sum()
     return {
         "policy": policy.name,
         "filter": filter_mode,
         "episodes": episodes,
-        "collision_rate": float(collision.mean()),
-        "violation_rate": float(violation.mean()),
+        "collision_rate": float(r["collision"].mean()),
+        "violation_rate": float(r["violation"].mean()),
         "success_rate": float(success.mean()),
         "time_to_pass_s": float(steps[success].mean() * dt) if success.any() else math.nan,
-        "mean_speed": float(speed / total),
-        "mean_abs_du": float(du / total),
-        "filter_active_share": float(filter_active / total),
-        "infeasible_share": float(infeasible / total),
-        "mean_return": float(ret.mean()),
+        "mean_speed": float(r["speed_sum"] / total),
+        "mean_abs_du": float(r["abs_du_sum"] / total),
+        "filter_active_share": float(r["filter_active_sum"] / total),
+        "infeasible_share": float(r["infeasible_sum"] / total),
+        "mean_return": float(r["return"].mean()),
     }
 
 
