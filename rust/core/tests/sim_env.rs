@@ -17,7 +17,16 @@ fn unknown_and_ill_typed_fields_are_rejected_with_their_name() {
     let e = Scenario::from_toml("stepz = 3").unwrap_err();
     assert!(e.to_string().contains("stepz"), "{e}");
     let e = Scenario::from_toml("[filter]\neta = \"high\"").unwrap_err();
-    assert!(e.to_string().contains("eta"), "{e}");
+    assert!(
+        matches!(&e, Error::Parse { field, .. } if field == "scenario.filter.eta"),
+        "{e}"
+    );
+    let e = Scenario::from_toml("[[vehicles]]\n[[vehicles]]\nlane = \"sidewalk\"").unwrap_err();
+    assert!(
+        e.to_string()
+            .starts_with("invalid value for `scenario.vehicles[1].lane`"),
+        "{e}"
+    );
     let e = Scenario::from_toml("[filter]\neta = 1.5").unwrap_err();
     assert!(
         matches!(&e, Error::InvalidParam { field, .. } if field == "filter.eta"),
@@ -162,5 +171,14 @@ fn routes_start_at_each_vehicle_and_follow_its_lane() {
             .abs()
                 < 1e-9
         );
+    }
+}
+
+#[test]
+fn scenarios_round_trip_through_toml() {
+    for (name, _) in safemerge_core::world::scenario::EMBEDDED {
+        let s = Scenario::named(name).unwrap();
+        let text = s.to_toml().unwrap();
+        assert_eq!(Scenario::from_toml(&text).unwrap(), s, "{name}");
     }
 }
