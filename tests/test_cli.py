@@ -30,8 +30,9 @@ def test_bench_runs_every_measurement(capsys):
     # A smoke run of the command: every row printed with a positive rate (speed is never asserted).
     assert main(["bench", "--seconds", "0.01", "--repeats", "1"]) == 0
     rows = [line for line in capsys.readouterr().out.splitlines() if "steps/s" in line or "calls/s" in line]
-    assert sum("vector env steps/s" in line for line in rows) == 8
+    assert sum("vector env steps/s" in line for line in rows) == 12  # adaptive, backup, none x 4 sizes
     assert any(line.startswith("core BatchEnv") for line in rows)
+    assert any("mode backup" in line for line in rows)
     for line in rows:
         assert float(line.split()[-1].replace(",", "")) > 0, line
 

@@ -28,10 +28,10 @@ def _rate(fn, units_per_call: int, seconds: float, repeats: int) -> float:
     return statistics.median(rates)
 
 
-def bench_filter(seconds: float, repeats: int) -> float:
+def bench_filter(seconds: float, repeats: int, mode: str = "adaptive") -> float:
     import safemerge as sm
 
-    flt = sm.SafetyFilter()
+    flt = sm.SafetyFilter(mode=mode)
     ego_pos, ego_vel, ego_dir = np.array([0.0, 0.0]), np.array([20.0, 0.0]), np.array([1.0, 0.0])
     others_pos = np.array([[25.0, -3.0], [-30.0, -5.0], [60.0, 0.0]])
     others_vel = np.array([[18.0, 2.0], [22.0, 1.0], [20.0, 0.0]])
@@ -141,17 +141,27 @@ def main(args) -> int:
         print(f"{label:<58} {value:>14{fmt}}", flush=True)
         return value
 
+    filters = list(dict.fromkeys(getattr(args, "filters", None) or ("adaptive", "backup", "none")))
     f = row("filter calls/s (Python API, M=3)", bench_filter(s, r))
+    if "backup" in filters:
+        row("filter calls/s (Python API, M=3), mode backup", bench_filter(s, r, "backup"))
     e = row("SafeMerge-v0 single env steps/s (gymnasium.make)", bench_env(s, r))
-    for filt in ("adaptive", "none"):
+    for filt in filters:
         for n in (1, 64, 1024, 4096):
             row(f"vector env steps/s, N={n}, filter={filt}", bench_vector(n, filt, s, r))
+    if {"adaptive", "backup"} <= set(filters):
+        row(
+            "ratio vector backup / adaptive (N=4096)",
+            results["vector env steps/s, N=4096, filter=backup"] / results["vector env steps/s, N=4096, filter=adaptive"],
+            ".2f",
+        )
     row("core BatchEnv steps/s, N=4096 (no Gymnasium layer)", bench_core_batch(4096, s, r))
     cp_single, cp_vec = bench_cartpole(s, r)
     row("CartPole-v1 single env steps/s (peer)", cp_single)
     row("CartPoleVectorEnv N=4096 steps/s (peer)", cp_vec)
     row("ratio SafeMerge single / CartPole single", e / cp_single, ".2f")
-    row("ratio SafeMerge vector / CartPole vector (N=4096)", results["vector env steps/s, N=4096, filter=adaptive"] / cp_vec, ".2f")
+    for filt in filters:
+        row(f"ratio SafeMerge vector ({filt}) / CartPole vector (N=4096)", results[f"vector env steps/s, N=4096, filter={filt}"] / cp_vec, ".2f")
     hw = bench_highway(s, r)
     if hw is not None:
         row("highway-env merge-v0 steps/s (peer; 1 s simulated per step)", hw, ",.1f")

@@ -72,6 +72,10 @@ def main(argv=None) -> int:
     b = sub.add_parser("bench", help="steps per second of the filter, the env and the vector env")
     b.add_argument("--seconds", type=float, default=1.0, help="time budget per measurement")
     b.add_argument("--repeats", type=int, default=5)
+    b.add_argument(
+        "--filters", nargs="+", default=["adaptive", "backup", "none"], choices=_core.FILTER_MODES,
+        help="filter modes of the vector-env rows (default: adaptive backup none)",
+    )
     b.set_defaults(func=_bench)
 
     e = sub.add_parser("experiment", help="reproduce an experiment of the paper's Section IV: print its tables, write its figures")
