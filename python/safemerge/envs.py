@@ -36,11 +36,12 @@ _DOC = """
     {alpha_range} 1/s), the upper level of the paper's bi-level problem (the driving style). The
     range is kept small on purpose: with a large alpha_bar the filter acts late, alpha*dt can pass
     1 (the discrete-time guarantee no longer holds), and episodes end in collisions even behind the
-    adaptive filter. Even in the default range the filter is not collision-free on every start:
-    rare squeezes between a ramp vehicle coming from behind and a slower lead vehicle collide
-    whatever the policy does (the README's "Training and evaluation" section gives the measured
-    rates and the command behind them; docs/design.md explains the mechanism). Finite values
-    outside [-1, 1] are clipped; NaN or inf raise `ValueError` and leave the env unchanged.
+    adaptive filter. Even in the default range the one-step CBF (`fixed`, `paper`, `adaptive`) is
+    not collision-free: squeezes between a ramp vehicle coming from behind and a slower lead
+    vehicle collide whatever the policy does. `filter="backup"` looks ahead and keeps a way out
+    (the README's "Training and evaluation" section gives the measured rates and the command
+    behind them; docs/design.md, "Look-ahead", the rule). Finite values outside [-1, 1] are
+    clipped; NaN or inf raise `ValueError` and leave the env unchanged.
 
     ## Observation Space
 
@@ -65,9 +66,9 @@ _DOC = """
     {n_merging} merging vehicles, the first at s in {first_s} m, bumper gaps in {gap} m, a common
     speed in {merging_v} m/s (each +-1 m/s), noise standard deviation in {noise_std} m/s per axis;
     with probability {lead_prob:g} a main-road lead vehicle {lead_gap} m ahead at {lead_v} m/s.
-    Starts are resampled until recoverable: every distance above r_safe + one vehicle length, a
-    finite smallest feasible alpha, and along the path every vehicle escapable at U_max (if behind)
-    or yieldable at U_min (if ahead) with r_safe to spare; after `max_tries` draws ({max_tries})
+    Starts are resampled until recoverable: some backup maneuver of `filter="backup"` (go to v_max,
+    to another vehicle's speed, or stop) keeps every vehicle at r_safe plus a noise margin over
+    the look-ahead window (docs/design.md, "Look-ahead"); after `max_tries` draws ({max_tries})
     without one, the last draw is used. The nominal alpha_bar is {alpha:g}. The paper-scenario ids
     start from their scenario file in `envs/paper/`.
 
