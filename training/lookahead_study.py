@@ -123,6 +123,7 @@ def plot_squeeze(seed: int, policy: str, path: Path) -> None:
     ax_u.plot(t, u_nom, color="0.5", ls=":", label="ū (policy)")
     ax_d.axhline(r_safe, color="k", ls="--", lw=1, label="R_safe")
     ax_d.set_ylabel("smallest distance [m]")
+    ax_d.set_ylim(0.0, 4.0 * r_safe)
     ax_d.set_title(f"a squeeze: SafeMerge-v0 seed {seed}, policy {policy}")
     ax_d.legend()
     ax_u.set_ylabel("acceleration [m/s²]")
