@@ -354,7 +354,7 @@ fn noise_margin_holds_with_probability_eta() {
         // The ego overtakes a vehicle on a parallel line 9 m away: the line of centres turns.
         let mut delta = Vec2::zeros();
         let mut any = false;
-        for k in 1..=steps {
+        for (k, count) in below.iter_mut().enumerate().skip(1) {
             let xi = Vec2::new(
                 StandardNormal.sample(&mut rng),
                 StandardNormal.sample(&mut rng),
@@ -364,7 +364,7 @@ fn noise_margin_holds_with_probability_eta() {
             let mean = Vec2::new(-6.0 + 4.0 * t, 9.0);
             let fell = mean.norm() - (mean + delta).norm();
             if fell > g * (k as f64).sqrt() {
-                below[k] += 1;
+                *count += 1;
                 any = true;
             }
         }
