@@ -100,11 +100,13 @@ fn route_turns_at_its_corner() {
     assert!((r.at(4.0) - ramp_dir() * -6.0).norm() < 1e-12);
 }
 
-/// Brute force of the definition: every step sampled, the tail on a fine grid.
+/// Brute force of the definition: every step sampled, the tail on a fine grid. Others with an
+/// acceleration change speed every step (clamped at 0) until they stop.
 fn brute(chk: &Check, sc: &Scene<'_>, u: f64, target: f64, window: usize, sub: usize) -> f64 {
     let l = chk.limits;
     let (mut v, mut s) = (sc.v, 0.0);
     let mut sm: Vec<f64> = vec![0.0; sc.others.len()];
+    let mut vm: Vec<f64> = sc.others.iter().map(|t| t.v).collect();
     let mut clearance = f64::INFINITY;
     let mut steady_at = None;
     let mut a = u;
@@ -112,7 +114,8 @@ fn brute(chk: &Check, sc: &Scene<'_>, u: f64, target: f64, window: usize, sub: u
         v = (v + a * l.dt).clamp(l.v_min.min(v), l.v_max.max(v));
         s += v * l.dt;
         for (m, t) in sc.others.iter().enumerate() {
-            sm[m] += t.v * l.dt;
+            vm[m] = (vm[m] + t.a * l.dt).max(0.0);
+            sm[m] += vm[m] * l.dt;
         }
         if steady_at.is_none() {
             for (m, t) in sc.others.iter().enumerate() {
@@ -122,16 +125,25 @@ fn brute(chk: &Check, sc: &Scene<'_>, u: f64, target: f64, window: usize, sub: u
             }
         }
         a = ((target - v) / l.dt).clamp(l.bounds(v).0, l.bounds(v).1);
-        if steady_at.is_none() && k < window && ((v - target).abs() <= 1e-9 || a == 0.0) {
-            steady_at = Some((k, s, v, sm.clone()));
+        let others_steady = sc
+            .others
+            .iter()
+            .zip(&vm)
+            .all(|(t, &w)| t.a == 0.0 || w == 0.0);
+        if steady_at.is_none()
+            && k < window
+            && ((v - target).abs() <= 1e-9 || a == 0.0)
+            && others_steady
+        {
+            steady_at = Some((k, s, v, sm.clone(), vm.clone()));
         }
     }
-    if let Some((k, s0, v0, sm0)) = steady_at {
+    if let Some((k, s0, v0, sm0, vm0)) = steady_at {
         let n = (window - k) * sub;
         for j in 0..=n {
             let t = j as f64 * l.dt / sub as f64;
             for (m, tr) in sc.others.iter().enumerate() {
-                let d = (sc.ego.at(s0 + v0 * t) - tr.route.at(sm0[m] + tr.v * t)).norm();
+                let d = (sc.ego.at(s0 + v0 * t) - tr.route.at(sm0[m] + vm0[m] * t)).norm();
                 let c = chk.margin + tr.spread * (window as f64).sqrt();
                 clearance = clearance.min(d - chk.r_safe - c);
             }
@@ -175,6 +187,29 @@ proptest! {
         let got = check_plan(&chk(), &sc, u, target, Window::fresh(window), &mut scratch);
         let clearance = brute(&chk(), &sc, u, target, window, 50);
         // The grid samples the tail every 2 ms: relative speed ≤ 75 m/s moves 0.075 m between samples.
+        if got.valid {
+            prop_assert!(clearance >= -1e-9, "check says valid, brute force clearance {clearance}");
+        } else {
+            prop_assert!(clearance < 0.08, "check says invalid, brute force clearance {clearance}");
+        }
+    }
+
+    #[test]
+    fn plan_check_matches_brute_force_with_accelerating_others(ego in car(), others in prop::collection::vec(car(), 1..4),
+                                      accs in prop::collection::vec(-3.0..2.0f64, 3),
+                                      frac in 0.0..1.0f64, which in 0usize..6, window in 1usize..150) {
+        let mut tr = tracks(&others, 0.05);
+        for (t, a) in tr.iter_mut().zip(&accs) {
+            t.a = *a;
+        }
+        let sc = scene(&ego, &tr);
+        let l = lim();
+        let (lo, hi) = l.bounds(ego.v);
+        let u = lo + frac * (hi - lo);
+        let target = match which { 0 => l.v_min, 1 => l.v_max, k => others[(k - 2) % others.len()].v };
+        let mut scratch = Scratch::default();
+        let got = check_plan(&chk(), &sc, u, target, Window::fresh(window), &mut scratch);
+        let clearance = brute(&chk(), &sc, u, target, window, 50);
         if got.valid {
             prop_assert!(clearance >= -1e-9, "check says valid, brute force clearance {clearance}");
         } else {

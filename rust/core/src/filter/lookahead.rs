@@ -254,7 +254,6 @@ pub fn check_plan(
         active,
         sm,
         vm,
-        next,
         lip,
     } = scratch;
     active.clear();
@@ -262,8 +261,6 @@ pub fn check_plan(
         buf.clear();
         buf.resize(n_others, 0.0);
     }
-    next.clear();
-    next.resize(n_others, 0);
     let mut min_d2 = f64::INFINITY;
     for (m, t) in scene.others.iter().enumerate() {
         vm[m] = t.v;
@@ -291,68 +288,57 @@ pub fn check_plan(
         } else {
             f64::INFINITY
         };
-        next[m] = 1;
         active.push(m);
     }
-    // Sampled phase: until the ego holds its target and every other speed is constant.
-    let inv_dt = 1.0 / dt;
-    let mut v = scene.v;
-    let mut s = 0.0;
-    let mut k = 0usize;
-    let mut a = u;
-    loop {
-        k += 1;
-        v = lim.next_speed(v, a);
-        s += v * dt;
-        let kf = k as f64;
-        let ka = (k + aged) as f64;
-        let mut sk = f64::NAN;
-        let mut others_steady = true;
-        let mut pe = None;
+    // Sampled phase: until the ego holds its target and every other speed is constant. With
+    // the others at constant speed and the ego on a closed-form profile, each pair is sampled
+    // on its own at the steps its clearance requires; otherwise step by step.
+    let steady_others = active.iter().all(|&m| scene.others[m].a == 0.0);
+    let profile = if steady_others {
+        EgoProfile::new(lim, scene.v, u, target)
+    } else {
+        None
+    };
+    let (k, s, v) = if let Some(p) = profile {
+        let k_end = p.k_hold.min(window);
         for &m in active.iter() {
             let t = &scene.others[m];
-            if t.a != 0.0 {
-                if vm[m] > 0.0 {
-                    vm[m] = (vm[m] + t.a * dt).max(0.0);
-                    others_steady &= vm[m] == 0.0;
+            let mut k = 1;
+            while k <= k_end {
+                let d2 = (scene.ego.at(p.s(k)) - t.route.at(t.v * dt * k as f64)).norm_squared();
+                min_d2 = min_d2.min(d2);
+                let ka = (k + aged) as f64;
+                let need = chk.r_safe + chk.margin + t.spread * ka.sqrt() + t.drift * ka;
+                if d2 < need * need {
+                    return PlanCheck {
+                        valid: false,
+                        min_distance: min_d2.sqrt(),
+                    };
                 }
-                sm[m] += vm[m] * dt;
-            } else if next[m] > k {
-                continue;
-            } else {
-                sm[m] = t.v * dt * kf;
+                // Truncation (not `floor`, a libm call without SSE4.1): the clearance is ≥ 0.
+                let skip = ((d2.sqrt() - need) / lip[m]) as usize;
+                k = k.saturating_add(skip.max(1));
             }
-            let pe = *pe.get_or_insert_with(|| scene.ego.at(s));
-            let d2 = (pe - t.route.at(sm[m])).norm_squared();
-            min_d2 = min_d2.min(d2);
-            if sk.is_nan() {
-                sk = ka.sqrt();
-            }
-            let need = chk.r_safe + chk.margin + t.spread * sk + t.drift * ka;
-            if d2 < need * need {
-                return PlanCheck {
-                    valid: false,
-                    min_distance: min_d2.sqrt(),
-                };
-            }
-            // Truncation (not `floor`, a libm call without SSE4.1): the clearance is ≥ 0 here.
-            let skip = ((d2.sqrt() - need) / lip[m]) as usize;
-            next[m] = k.saturating_add(skip.max(1));
+            sm[m] = t.v * dt * k_end as f64;
         }
-        if k >= window {
-            break;
+        (k_end, p.s(k_end), p.v(k_end))
+    } else {
+        match sampled_stepwise(
+            chk,
+            scene,
+            u,
+            target,
+            window,
+            aged,
+            active,
+            sm,
+            vm,
+            &mut min_d2,
+        ) {
+            Ok(end) => end,
+            Err(failed) => return failed,
         }
-        a = lim.toward_fast(v, target, inv_dt);
-        let holding = (v - target).abs() <= SPEED_EPS || a == 0.0;
-        if holding && others_steady {
-            break;
-        }
-    }
-    for &m in active.iter() {
-        if scene.others[m].a == 0.0 {
-            sm[m] = scene.others[m].v * dt * k as f64;
-        }
-    }
+    };
     // Constant-speed tail: the rest of the window in continuous time.
     let rest = (window - k) as f64 * dt;
     if rest > 0.0 {
@@ -374,13 +360,153 @@ pub fn check_plan(
     }
 }
 
+/// The sampled phase step by step (others that accelerate): returns the step it ended at, the
+/// ego's path length and speed there, or the failed check.
+#[allow(clippy::too_many_arguments)] // the check's state, all of it used in the loop
+fn sampled_stepwise(
+    chk: &Check,
+    scene: &Scene<'_>,
+    u: f64,
+    target: f64,
+    window: usize,
+    aged: usize,
+    active: &[usize],
+    sm: &mut [f64],
+    vm: &mut [f64],
+    min_d2: &mut f64,
+) -> Result<(usize, f64, f64), PlanCheck> {
+    let lim = &chk.limits;
+    let dt = lim.dt;
+    let inv_dt = 1.0 / dt;
+    let (mut v, mut s, mut k, mut a) = (scene.v, 0.0, 0usize, u);
+    loop {
+        k += 1;
+        v = lim.next_speed(v, a);
+        s += v * dt;
+        let ka = (k + aged) as f64;
+        let mut others_steady = true;
+        let pe = scene.ego.at(s);
+        for &m in active {
+            let t = &scene.others[m];
+            if t.a != 0.0 && vm[m] > 0.0 {
+                vm[m] = (vm[m] + t.a * dt).max(0.0);
+                others_steady &= vm[m] == 0.0;
+            }
+            sm[m] += vm[m] * dt;
+            let d2 = (pe - t.route.at(sm[m])).norm_squared();
+            *min_d2 = min_d2.min(d2);
+            let need = chk.r_safe + chk.margin + t.spread * ka.sqrt() + t.drift * ka;
+            if d2 < need * need {
+                return Err(PlanCheck {
+                    valid: false,
+                    min_distance: min_d2.sqrt(),
+                });
+            }
+        }
+        if k >= window {
+            return Ok((k, s, v));
+        }
+        a = lim.toward_fast(v, target, inv_dt);
+        let holding = (v - target).abs() <= SPEED_EPS || a == 0.0;
+        if holding && others_steady {
+            return Ok((k, s, v));
+        }
+    }
+}
+
+/// The ego's sampled profile in closed form: the first action, then full-rate steps towards the
+/// target (U_max or U_min; the speed limits bind only at the target, which lies within them),
+/// one partial step onto it, then holding it. Path length after k steps of the semi-implicit
+/// update σ⁺ = σ + v⁺·Δt.
+#[derive(Debug, Clone, Copy)]
+struct EgoProfile {
+    dt: f64,
+    v1: f64,
+    /// Speed change per full step (signed) and how many full steps follow the first.
+    dv: f64,
+    n_full: usize,
+    /// The first step at which the target is held, and the speed held.
+    k_hold: usize,
+    v_hold: f64,
+    s_hold: f64,
+}
+
+impl EgoProfile {
+    /// None when the closed form does not apply (a speed outside the limits, or bounds that
+    /// cannot move the speed towards the target): the caller steps instead.
+    fn new(lim: &Limits, v0: f64, u: f64, target: f64) -> Option<Self> {
+        let dt = lim.dt;
+        let v1 = lim.next_speed(v0, u);
+        if !(lim.v_min <= v1 && v1 <= lim.v_max && lim.v_min <= target && target <= lim.v_max) {
+            return None;
+        }
+        let gap = target - v1;
+        let mut p = EgoProfile {
+            dt,
+            v1,
+            dv: 0.0,
+            n_full: 0,
+            k_hold: 1,
+            v_hold: v1,
+            s_hold: v1 * dt,
+        };
+        if gap.abs() <= SPEED_EPS {
+            return Some(p);
+        }
+        let rate = if gap > 0.0 { lim.u_max } else { lim.u_min };
+        if rate * gap <= 0.0 {
+            return None;
+        }
+        p.dv = rate * dt;
+        p.n_full = (gap / p.dv) as usize;
+        let v_full = v1 + p.n_full as f64 * p.dv;
+        let k_full = 1 + p.n_full;
+        if (target - v_full).abs() > SPEED_EPS {
+            p.k_hold = k_full + 1;
+            p.v_hold = target;
+            p.s_hold = p.s_accel(k_full) + target * dt;
+        } else {
+            p.k_hold = k_full;
+            p.v_hold = v_full;
+            p.s_hold = p.s_accel(k_full);
+        }
+        Some(p)
+    }
+
+    /// Path length after k ≤ 1 + n_full steps.
+    #[inline]
+    fn s_accel(&self, k: usize) -> f64 {
+        let j = (k - 1) as f64;
+        self.dt * (self.v1 + j * self.v1 + self.dv * j * (j + 1.0) * 0.5)
+    }
+
+    /// Path length after k ≥ 1 steps.
+    #[inline]
+    fn s(&self, k: usize) -> f64 {
+        if k >= self.k_hold {
+            self.s_hold + self.v_hold * self.dt * (k - self.k_hold) as f64
+        } else {
+            self.s_accel(k)
+        }
+    }
+
+    /// Speed after k ≥ 1 steps.
+    #[inline]
+    fn v(&self, k: usize) -> f64 {
+        if k >= self.k_hold {
+            self.v_hold
+        } else {
+            self.v1 + (k - 1) as f64 * self.dv
+        }
+    }
+}
+
 /// Reused buffers of [`check_plan`] (no allocation per call once warm).
 #[derive(Debug, Clone, Default)]
 pub struct Scratch {
     active: Vec<usize>,
     sm: Vec<f64>,
     vm: Vec<f64>,
-    next: Vec<usize>,
     lip: Vec<f64>,
 }
 
