@@ -254,6 +254,7 @@ pub fn check_plan(
         active,
         sm,
         vm,
+        next,
         lip,
     } = scratch;
     active.clear();
@@ -300,26 +301,33 @@ pub fn check_plan(
         None
     };
     let (k, s, v) = if let Some(p) = profile {
+        // In step order across the pairs (the earliest violation ends the check first): each
+        // pair is due again at `next[m]`.
         let k_end = p.k_hold.min(window);
-        for &m in active.iter() {
-            let t = &scene.others[m];
-            let mut k = 1;
-            while k <= k_end {
-                let d2 = (scene.ego.at(p.s(k)) - t.route.at(t.v * dt * k as f64)).norm_squared();
-                min_d2 = min_d2.min(d2);
-                let ka = (k + aged) as f64;
-                let need = chk.r_safe + chk.margin + t.spread * ka.sqrt() + t.drift * ka;
-                if d2 < need * need {
-                    return PlanCheck {
-                        valid: false,
-                        min_distance: min_d2.sqrt(),
-                    };
-                }
-                // Truncation (not `floor`, a libm call without SSE4.1): the clearance is ≥ 0.
-                let skip = ((d2.sqrt() - need) / lip[m]) as usize;
-                k = k.saturating_add(skip.max(1));
+        next.clear();
+        next.resize(n_others, 1);
+        while let Some(&m) = active.iter().min_by_key(|&&m| next[m]) {
+            let k = next[m];
+            if k > k_end {
+                break;
             }
-            sm[m] = t.v * dt * k_end as f64;
+            let t = &scene.others[m];
+            let d2 = (scene.ego.at(p.s(k)) - t.route.at(t.v * dt * k as f64)).norm_squared();
+            min_d2 = min_d2.min(d2);
+            let ka = (k + aged) as f64;
+            let need = chk.r_safe + chk.margin + t.spread * ka.sqrt() + t.drift * ka;
+            if d2 < need * need {
+                return PlanCheck {
+                    valid: false,
+                    min_distance: min_d2.sqrt(),
+                };
+            }
+            // Truncation (not `floor`, a libm call without SSE4.1): the clearance is ≥ 0.
+            let skip = ((d2.sqrt() - need) / lip[m]) as usize;
+            next[m] = k.saturating_add(skip.max(1));
+        }
+        for &m in active.iter() {
+            sm[m] = scene.others[m].v * dt * k_end as f64;
         }
         (k_end, p.s(k_end), p.v(k_end))
     } else {
@@ -507,6 +515,7 @@ pub struct Scratch {
     active: Vec<usize>,
     sm: Vec<f64>,
     vm: Vec<f64>,
+    next: Vec<usize>,
     lip: Vec<f64>,
 }
 
