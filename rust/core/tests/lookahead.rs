@@ -152,6 +152,47 @@ fn brute(chk: &Check, sc: &Scene<'_>, u: f64, target: f64, window: usize, sub: u
     clearance
 }
 
+/// One plan (first action at `frac` of the bounds, the backup `which`) checked against the
+/// brute force; the others get the accelerations `accs` (zero where none is given).
+fn check_against_brute_force(
+    ego: &Car,
+    others: &[Car],
+    accs: &[f64],
+    frac: f64,
+    which: usize,
+    window: usize,
+) -> Result<(), TestCaseError> {
+    let mut tr = tracks(others, 0.05);
+    for (t, a) in tr.iter_mut().zip(accs) {
+        t.a = *a;
+    }
+    let sc = scene(ego, &tr);
+    let l = lim();
+    let (lo, hi) = l.bounds(ego.v);
+    let u = lo + frac * (hi - lo);
+    let target = match which {
+        0 => l.v_min,
+        1 => l.v_max,
+        k => others[(k - 2) % others.len()].v,
+    };
+    let mut scratch = Scratch::default();
+    let got = check_plan(&chk(), &sc, u, target, Window::fresh(window), &mut scratch);
+    let clearance = brute(&chk(), &sc, u, target, window, 50);
+    // The grid samples the tail every 2 ms: relative speed ≤ 75 m/s moves 0.075 m between samples.
+    if got.valid {
+        prop_assert!(
+            clearance >= -1e-9,
+            "check says valid, brute force clearance {clearance}"
+        );
+    } else {
+        prop_assert!(
+            clearance < 0.08,
+            "check says invalid, brute force clearance {clearance}"
+        );
+    }
+    Ok(())
+}
+
 fn car() -> impl Strategy<Value = Car> {
     (any::<bool>(), -120.0..60.0f64, 0.0..35.0f64).prop_map(|(ramp, s, v)| Car { ramp, s, v })
 }
@@ -177,44 +218,14 @@ proptest! {
     #[test]
     fn plan_check_matches_brute_force(ego in car(), others in prop::collection::vec(car(), 1..4),
                                       frac in 0.0..1.0f64, which in 0usize..6, window in 1usize..150) {
-        let tr = tracks(&others, 0.05);
-        let sc = scene(&ego, &tr);
-        let l = lim();
-        let (lo, hi) = l.bounds(ego.v);
-        let u = lo + frac * (hi - lo);
-        let target = match which { 0 => l.v_min, 1 => l.v_max, k => others[(k - 2) % others.len()].v };
-        let mut scratch = Scratch::default();
-        let got = check_plan(&chk(), &sc, u, target, Window::fresh(window), &mut scratch);
-        let clearance = brute(&chk(), &sc, u, target, window, 50);
-        // The grid samples the tail every 2 ms: relative speed ≤ 75 m/s moves 0.075 m between samples.
-        if got.valid {
-            prop_assert!(clearance >= -1e-9, "check says valid, brute force clearance {clearance}");
-        } else {
-            prop_assert!(clearance < 0.08, "check says invalid, brute force clearance {clearance}");
-        }
+        check_against_brute_force(&ego, &others, &[], frac, which, window)?;
     }
 
     #[test]
     fn plan_check_matches_brute_force_with_accelerating_others(ego in car(), others in prop::collection::vec(car(), 1..4),
                                       accs in prop::collection::vec(-3.0..2.0f64, 3),
                                       frac in 0.0..1.0f64, which in 0usize..6, window in 1usize..150) {
-        let mut tr = tracks(&others, 0.05);
-        for (t, a) in tr.iter_mut().zip(&accs) {
-            t.a = *a;
-        }
-        let sc = scene(&ego, &tr);
-        let l = lim();
-        let (lo, hi) = l.bounds(ego.v);
-        let u = lo + frac * (hi - lo);
-        let target = match which { 0 => l.v_min, 1 => l.v_max, k => others[(k - 2) % others.len()].v };
-        let mut scratch = Scratch::default();
-        let got = check_plan(&chk(), &sc, u, target, Window::fresh(window), &mut scratch);
-        let clearance = brute(&chk(), &sc, u, target, window, 50);
-        if got.valid {
-            prop_assert!(clearance >= -1e-9, "check says valid, brute force clearance {clearance}");
-        } else {
-            prop_assert!(clearance < 0.08, "check says invalid, brute force clearance {clearance}");
-        }
+        check_against_brute_force(&ego, &others, &accs, frac, which, window)?;
     }
 
     /// The bisection relies on it: for each backup, the first actions after which it is valid
