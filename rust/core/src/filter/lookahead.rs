@@ -636,11 +636,38 @@ impl Lookahead {
         let window = Window::fresh(steps);
         let lim = chk.limits;
         let live = self.live_commit(scene.others.len());
+        // The common, cheap case first: the committed backup stays valid after u0. Only when it
+        // does not are the other candidates needed, and ordered.
+        if let Some((b, _)) = live {
+            let pc = check_plan(
+                chk,
+                scene,
+                u0,
+                b.target(&lim, scene),
+                window,
+                &mut self.scratch,
+            );
+            if pc.valid {
+                return self.accept(u0, b, window, pc);
+            }
+        }
         self.fill_order(&lim, scene);
         let order = std::mem::take(&mut self.order);
         let decision = self.decide_in(chk, scene, u0, window, live, &order);
         self.order = order;
         decision
+    }
+
+    /// Applies `u0` unchanged and commits backup `b` with `window`.
+    fn accept(&mut self, u0: f64, b: Backup, window: Window, pc: PlanCheck) -> Decision {
+        self.commit = Some((b, window));
+        Decision {
+            u: u0,
+            backup: Some(b),
+            accepted: true,
+            valid: true,
+            min_distance: pc.min_distance,
+        }
     }
 
     fn decide_in(
@@ -655,44 +682,21 @@ impl Lookahead {
         let lim = chk.limits;
         // The failed plan that came closest, reported when no plan is valid.
         let mut closest = f64::NEG_INFINITY;
-        let accept = |this: &mut Self, b: Backup, w: Window, pc: PlanCheck| {
-            this.commit = Some((b, w));
-            Decision {
-                u: u0,
-                backup: Some(b),
-                accepted: true,
-                valid: true,
-                min_distance: pc.min_distance,
-            }
-        };
-        // 1. The first stage, with the committed backup first (the common, cheap case).
-        if let Some((b, _)) = live {
-            let pc = check_plan(
-                chk,
-                scene,
-                u0,
-                b.target(&lim, scene),
-                window,
-                &mut self.scratch,
-            );
-            if pc.valid {
-                return accept(self, b, window, pc);
-            }
-        }
+        // 1. The first stage with every other candidate (`decide` has tried the committed one).
         for &(target, b) in order {
             if live.is_some_and(|(c, _)| c == b) {
                 continue;
             }
             let pc = check_plan(chk, scene, u0, target, window, &mut self.scratch);
             if pc.valid {
-                return accept(self, b, window, pc);
+                return self.accept(u0, b, window, pc);
             }
             closest = closest.max(pc.min_distance);
         }
         if let Some((b, w)) = live {
             let pc = check_plan(chk, scene, u0, b.target(&lim, scene), w, &mut self.scratch);
             if pc.valid {
-                return accept(self, b, w, pc);
+                return self.accept(u0, b, w, pc);
             }
         }
         // 2. The first stage is rejected: from each backup valid by its own first action, the
