@@ -22,6 +22,9 @@ import numpy as np
 
 import safemerge as sm
 from safemerge import _core
+from safemerge._preflight import PREFLIGHT_ERRORS, refuse_overwrite, require_extra
+from safemerge.cli import HelpFormatter
+from safemerge.experiments.figures import MODE_COLOURS, mode_style
 
 if not __package__:  # run as a file (python training/evaluate.py): import `training` from the repository root
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -138,7 +141,7 @@ def plot_bars(rows: Sequence[dict], path: Path) -> None:
     for ax, (key, (title, _)) in zip(axes.flat, METRICS.items()):
         for j, f in enumerate(filters):
             values = [cell[(p, f)][key] if (p, f) in cell else math.nan for p in policies]
-            ax.bar(x + (j - (len(filters) - 1) / 2) * width, values, width, label=f)
+            ax.bar(x + (j - (len(filters) - 1) / 2) * width, values, width, label=f, color=MODE_COLOURS[f])
         ax.set_title(title)
         ax.set_xticks(x, policies, rotation=20)
     axes.flat[0].legend(title="filter")
@@ -172,10 +175,10 @@ def plot_example(spec: str, filters: Iterable[str], seed: int, path: Path, scena
     fig, (ax_d, ax_a) = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
     for f in filters:
         tr = rollout_example(make_policy(spec, seed, scenario), f, seed, scenario)
-        ax_d.plot(tr["t"], tr["distance"], label=f)
+        ax_d.plot(tr["t"], tr["distance"], label=f, **mode_style(f))
         if f != "none":
-            (line,) = ax_a.plot(tr["t"], tr["alpha"], label=f"α ({f})")
-            ax_a.plot(tr["t"], tr["alpha_min"], ":", color=line.get_color(), label=f"α_min ({f})")
+            ax_a.plot(tr["t"], tr["alpha"], label=f"α ({f})", **mode_style(f))
+            ax_a.plot(tr["t"], tr["alpha_min"], color=MODE_COLOURS[f], ls=(0, (1, 3)), lw=1.0, zorder=1, label=f"α_min ({f})")
     ax_d.axhline(r_safe, color="k", ls="--", lw=1, label="R_safe")
     ax_d.set_ylabel("smallest distance [m]")
     ax_d.set_title(f"policy {name}, seed {seed}")
@@ -188,6 +191,11 @@ def plot_example(spec: str, filters: Iterable[str], seed: int, path: Path, scena
     plt.close(fig)
 
 
+def output_files(out: str | Path) -> list[Path]:
+    """The files `evaluate` writes into `out`."""
+    return [Path(out) / name for name in ("eval.csv", "eval.json", "bars.png", "example.png")]
+
+
 def evaluate(
     policies: Sequence[str] = BASELINES,
     models: Sequence[str] = (),
@@ -197,13 +205,18 @@ def evaluate(
     out: Optional[str | Path] = None,
     example: Optional[str] = None,
     scenario: str = "random",
+    force: bool = False,
 ) -> list[dict]:
-    """Run the matrix and return its rows; with `out`, also write CSV, JSON and plots there.
+    """Run the matrix and return its rows; with `out`, also write CSV, JSON and plots there
+    (matplotlib needed, and no earlier results in `out` unless `force`: both checked first).
     `example` (a policy name or model path, default the last of policies + models) is the
     policy of the example-episode plot."""
     specs = list(policies) + [str(m) for m in models]
     if not specs:
         raise ValueError("nothing to evaluate: give at least one policy or model")
+    if out is not None:
+        require_extra("matplotlib", "plot", "the evaluation's plots")
+        refuse_overwrite(output_files(out), force)
     example = example or specs[-1]
     make_policy(example, seed, scenario)  # a bad example policy fails here, not after the whole matrix
     # Two models of the same configuration share a name: number the repeats so no cell is lost.
@@ -224,22 +237,25 @@ def evaluate(
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--episodes", type=positive_int, default=200)
-    p.add_argument("--seed", type=int, default=EVAL_SEED, help=f"env i starts from seed + i (default {EVAL_SEED}: apart from the training starts)")
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
+    p.add_argument("--episodes", type=positive_int, default=200, help="seeded episodes per cell")
+    p.add_argument("--seed", type=int, default=EVAL_SEED, help=f"env i starts from seed + i (default: {EVAL_SEED}, apart from the training starts)")
     p.add_argument("--models", nargs="*", default=[], metavar="PATH", help="trained model.zip files (or their run folders)")
-    p.add_argument("--filters", nargs="+", default=list(_core.FILTER_MODES), choices=_core.FILTER_MODES)
-    p.add_argument("--policies", nargs="*", default=list(BASELINES), choices=BASELINES)
-    p.add_argument("--example", default=None, help="policy of the example-episode plot")
-    p.add_argument("--scenario", default="random")
-    p.add_argument("--out", default="runs/eval")
+    p.add_argument("--filters", nargs="+", default=list(_core.FILTER_MODES), choices=_core.FILTER_MODES, help="filter modes")
+    p.add_argument("--policies", nargs="*", default=list(BASELINES), choices=BASELINES, help="baseline policies")
+    p.add_argument("--example", default=None, help="policy of the example-episode plot (default: the last policy or model)")
+    p.add_argument("--scenario", default="random", help=f"an embedded scenario ({', '.join(sm.scenario_names())}) or a path to a .toml file")
+    p.add_argument("--out", default="runs/eval", help="folder for eval.csv, eval.json, bars.png, example.png")
+    p.add_argument("--force", action="store_true", help="overwrite earlier results in --out")
     args = p.parse_args(argv)
     if not args.policies and not args.models:
         p.error("nothing to evaluate: give --policies or --models")
     try:
-        rows = evaluate(args.policies, args.models, args.filters, args.episodes, args.seed, args.out, args.example, args.scenario)
+        rows = evaluate(args.policies, args.models, args.filters, args.episodes, args.seed, args.out, args.example, args.scenario, args.force)
     except ValueError as e:
         p.error(str(e))
+    except PREFLIGHT_ERRORS as e:
+        p.exit(2, f"{p.prog}: error: {e}\n")
     print(format_table(rows))
     print(f"\nwrote {args.out}/eval.csv, eval.json, bars.png, example.png")
     return 0

@@ -10,7 +10,6 @@ geometry of the scenario they drive (`Scales`) and the observation layout of the
 from __future__ import annotations
 
 import functools
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Optional, Union
@@ -183,16 +182,14 @@ def load_model(path: str | Path) -> Policy:
     path = Path(path)
     if path.is_dir():
         path = path / "model.zip"
-    config_path = path.parent / "config.json"
-    if not path.is_file() or not config_path.is_file():
+    if not path.is_file() or not (path.parent / "config.json").is_file():
         raise ValueError(f"invalid model {str(path)!r}: expected a model.zip with the config.json that training.train writes beside it")
-    config = json.loads(config_path.read_text())
-    from safemerge.sb3 import load_model as load_sb3
+    from safemerge.sb3 import load_run
 
-    model = load_sb3(path)
+    model, config, kept = load_run(path)
     # Everything the model was trained with but the filter mode, which the evaluation varies.
-    kept = {k: v for k, v in config["env_kwargs"].items() if k not in ("filter", "action") and v is not None}
-    return Policy(config["name"], lambda obs: model.predict(obs, deterministic=True)[0], config["action"], kept)
+    action = kept.pop("action", "accel")
+    return Policy(config["name"], lambda obs: model.predict(obs, deterministic=True)[0], action, kept)
 
 
 @functools.lru_cache(maxsize=None)

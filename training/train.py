@@ -3,7 +3,8 @@
     python -m training.train --algo ppo --filter adaptive --timesteps 100000 --out runs/ppo_adaptive
 
 Writes OUT/model.zip, OUT/config.json (flags, env kwargs, filter config, versions, timings) and
-TensorBoard logs in OUT/tb (when tensorboard is installed). The wall time of `model.learn` is
+TensorBoard logs in OUT/tb (when tensorboard is installed); refuses to start when OUT holds an
+earlier run's model.zip or config.json, unless --force. The wall time of `model.learn` is
 split into env stepping (time inside the VecEnv's reset/step) and learning (everything else:
 policy inference, gradient updates, logging).
 """
@@ -30,8 +31,14 @@ from stable_baselines3.common.vec_env import VecEnvWrapper, VecMonitor
 import safemerge as sm
 import safemerge.sb3
 from safemerge import _core
+from safemerge._preflight import PREFLIGHT_ERRORS, refuse_overwrite
+from safemerge.cli import HelpFormatter
 
 ALGOS = {"ppo": PPO, "sac": SAC}
+# torch CPU threads. One is the fastest for this small MLP, and by far once anything else runs:
+# PPO at 2,100-4,400 steps/s with 1 thread, 130-210 with 2, on 2 cores that other jobs shared
+# (README, "Training and evaluation").
+THREADS = 1
 # Sized for 2 CPU cores and about a minute per 100k steps.
 HYPERPARAMS = {
     "ppo": {"n_steps": 128, "batch_size": 512, "n_epochs": 10, "learning_rate": 3e-4, "gamma": 0.99, "ent_coef": 0.0},
@@ -97,6 +104,20 @@ def _installed(*modules: str) -> bool:
     return all(importlib.util.find_spec(m) is not None for m in modules)
 
 
+def steps_to_run(model, timesteps: int) -> int:
+    """The steps SB3 takes when asked for `timesteps`: it stops only after a whole rollout (PPO:
+    n_steps per env) or a whole collection (SAC: train_freq steps per env), so 200,000 asked of
+    PPO with 128 steps x 16 envs are 98 rollouts of 2,048 = 200,704 steps."""
+    n_steps = getattr(model, "n_steps", None) or model.train_freq.frequency  # on-policy, off-policy
+    chunk = n_steps * model.n_envs
+    return -(-timesteps // chunk) * chunk
+
+
+def run_files(out: str | Path) -> list[Path]:
+    """The files a run writes into its folder `out` (an existing one marks an earlier run)."""
+    return [Path(out) / "model.zip", Path(out) / "config.json"]
+
+
 def train(
     algo: str = "ppo",
     filter: str = "adaptive",
@@ -107,13 +128,16 @@ def train(
     seed: int = 0,
     out: str | Path = "runs/train",
     progress_bar: bool = True,
-    threads: int = 2,
+    threads: int = THREADS,
     verbose: int = 0,
+    force: bool = False,
 ) -> dict:
-    """Train one model; returns its paths and the wall-time split (also stored in config.json)."""
+    """Train one model; returns its paths and the wall-time split (also stored in config.json).
+    Raises FileExistsError before any work if `out` holds an earlier run, unless `force`."""
     if algo not in ALGOS:
         raise ValueError(f"invalid algo {algo!r} (expected one of {sorted(ALGOS)})")
     out = Path(out)
+    refuse_overwrite(run_files(out), force)
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(threads)
     env_kwargs = {"filter": filter, "alpha": alpha, "action": action}
@@ -138,7 +162,8 @@ def train(
         # Without TensorBoard, SB3 would create an empty log folder in the system temp dir per run.
         model.set_logger(Logger(folder=None, output_formats=[HumanOutputFormat(sys.stdout)] if verbose else []))
     t0 = time.perf_counter()
-    model.learn(total_timesteps=timesteps, callback=SafetyLogger(), progress_bar=progress_bar, tb_log_name=algo)
+    # Asked for the steps SB3 will take, so that the progress bar ends at its total.
+    model.learn(total_timesteps=steps_to_run(model, timesteps), callback=SafetyLogger(), progress_bar=progress_bar, tb_log_name=algo)
     wall = time.perf_counter() - t0
     model_path = out / "model.zip"
     model.save(model_path)
@@ -184,23 +209,27 @@ def format_timings(t: dict) -> str:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--algo", default="ppo", choices=sorted(ALGOS))
-    p.add_argument("--filter", default="adaptive", choices=_core.FILTER_MODES)
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
+    p.add_argument("--algo", default="ppo", choices=sorted(ALGOS), help="SB3 algorithm")
+    p.add_argument("--filter", default="adaptive", choices=_core.FILTER_MODES, help="the env's filter mode")
     p.add_argument("--alpha", type=float, default=None, help="nominal alpha_bar (default: the scenario's)")
-    p.add_argument("--action", default="accel", choices=_core.ACTION_MODES)
-    p.add_argument("--timesteps", type=positive_int, default=100_000)
-    p.add_argument("--n-envs", type=positive_int, default=16)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--threads", type=positive_int, default=2, help="torch CPU threads")
+    p.add_argument("--action", default="accel", choices=_core.ACTION_MODES, help="accel: the agent sets u_bar; accel_alpha: u_bar and alpha_bar")
+    p.add_argument("--timesteps", type=positive_int, default=100_000, help="env steps to train for (rounded up to whole rollouts, as SB3 does)")
+    p.add_argument("--n-envs", type=positive_int, default=16, help="envs in the Rust vector env")
+    p.add_argument("--seed", type=int, default=0, help="seed of the model and of the envs (env i: seed + i)")
+    p.add_argument("--threads", type=positive_int, default=THREADS, help="torch CPU threads")
     p.add_argument("--no-progress", action="store_true", help="disable the progress bar")
     p.add_argument("--verbose", type=int, default=0, choices=[0, 1, 2], help="SB3's verbosity")
-    p.add_argument("--out", default="runs/train")
+    p.add_argument("--out", default="runs/train", help="run folder: model.zip, config.json, tb/")
+    p.add_argument("--force", action="store_true", help="overwrite an earlier run in --out")
     args = p.parse_args(argv)
-    result = train(
-        args.algo, args.filter, args.alpha, args.action, args.timesteps, args.n_envs, args.seed, args.out,
-        progress_bar=not args.no_progress, threads=args.threads, verbose=args.verbose,
-    )
+    try:
+        result = train(
+            args.algo, args.filter, args.alpha, args.action, args.timesteps, args.n_envs, args.seed, args.out,
+            progress_bar=not args.no_progress, threads=args.threads, verbose=args.verbose, force=args.force,
+        )
+    except PREFLIGHT_ERRORS as e:
+        p.exit(2, f"{p.prog}: error: {e}\n")
     print(f"saved {result['model']} and {result['config']}" + (f"; TensorBoard: tensorboard --logdir {result['tb']}" if result["tb"] else ""))
     print(format_timings(result))
     return 0

@@ -6,6 +6,34 @@ import argparse
 import sys
 
 from . import _core
+from ._preflight import PREFLIGHT_ERRORS, refuse_overwrite, require_extra
+from ._registration import ENV_IDS
+
+#: Errors found past argparse that are the user's (a scenario, a model file, an existing output,
+#: a missing extra): one line on stderr and exit status 2, as argparse does for a bad flag.
+USAGE_ERRORS = (ValueError, *PREFLIGHT_ERRORS)
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Every option's help ends with its default, unless the help text already states it; the
+    description keeps its line breaks. Shared by `safemerge` and the `training` scripts."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if not action.option_strings or action.default is argparse.SUPPRESS or "default" in text:
+            return text
+        d = action.default
+        if isinstance(action, argparse._StoreTrueAction):
+            shown = "off"
+        elif isinstance(d, (list, tuple)):
+            shown = " ".join(map(str, d)) or "none"
+        else:
+            shown = repr(d) if d == "" else str(d)
+        return f"{text} (default: {shown.replace('%', '%%')})".strip()
+
+
+def _scenario_help() -> str:
+    return f"an embedded scenario ({', '.join(_core.scenario_names())}) or a path to a .toml file"
 
 
 def _demo(args) -> int:
@@ -13,10 +41,11 @@ def _demo(args) -> int:
 
     import safemerge as sm
 
+    scenario = sm.load_scenario(args.scenario)  # a bad name fails here, before anything is printed
     print(f"scenario {args.scenario!r}, nominal acceleration from the scenario, filter modes side by side\n")
     print(f"{'mode':<9} {'min dist [m]':>12} {'collision':>9} {'active steps':>12} {'infeasible':>10} {'max alpha':>9} {'alpha*dt>1':>10}")
     for mode in _core.FILTER_MODES:
-        sim = sm.Simulator(args.scenario, sm.SafetyFilter(**{**sm.load_scenario(args.scenario)["filter"], "mode": mode}), seed=args.seed)
+        sim = sm.Simulator(args.scenario, sm.SafetyFilter(**{**scenario["filter"], "mode": mode}), seed=args.seed)
         tr = sim.rollout(None, args.steps)
         print(
             f"{mode:<9} {np.min(tr['distances']):>12.2f} {str(bool(tr['collision'].any())):>9} "
@@ -27,6 +56,8 @@ def _demo(args) -> int:
 
 
 def _render(args) -> int:
+    require_extra("PIL.Image", "render", "safemerge render (writing a GIF)")
+    refuse_overwrite([args.out], args.force)
     from .render import write_gif
 
     path = write_gif(args.out, env_id=args.env, filter=args.filter, policy=args.policy, seed=args.seed, max_steps=args.steps)
@@ -48,52 +79,68 @@ def _count(text: str) -> int:
     return n
 
 
+def _positive(text: str) -> int:
+    """An argparse type: an int >= 1."""
+    n = int(text)
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected an int >= 1, got {n}")
+    return n
+
+
 def main(argv=None) -> int:
     from .experiments.report import EXPERIMENTS, main as experiment_main
 
-    p = argparse.ArgumentParser(prog="safemerge", description=__doc__)
+    p = argparse.ArgumentParser(prog="safemerge", description=__doc__, formatter_class=HelpFormatter)
     sub = p.add_subparsers(dest="cmd", required=True)
 
-    d = sub.add_parser("demo", help="roll out a scenario under every filter mode and print the filter at work")
-    d.add_argument("--scenario", default="default")
-    d.add_argument("--steps", type=int, default=300)
-    d.add_argument("--seed", type=int, default=0)
+    def command(name: str, help: str) -> argparse.ArgumentParser:
+        return sub.add_parser(name, help=help, description=help, formatter_class=HelpFormatter)
+
+    d = command("demo", "roll out a scenario under every filter mode and print the filter at work")
+    d.add_argument("--scenario", default="default", help=_scenario_help())
+    d.add_argument("--steps", type=_count, default=300, help="steps per rollout")
+    d.add_argument("--seed", type=int, default=0, help="seed of the simulator's noise")
     d.set_defaults(func=_demo)
 
-    r = sub.add_parser("render", help="write a GIF of one episode")
-    r.add_argument("--env", default="SafeMerge-v0")
-    r.add_argument("--filter", default="adaptive", choices=_core.FILTER_MODES)
-    r.add_argument("--policy", default="random", help="random, constant, or a path to a trained SB3 model")
-    r.add_argument("--seed", type=int, default=0)
-    r.add_argument("--steps", type=int, default=300)
-    r.add_argument("--out", default="episode.gif")
+    r = command("render", "write a GIF of one episode, with time, filter mode, u and α drawn on every frame")
+    r.add_argument("--env", default="SafeMerge-v0", choices=list(ENV_IDS), metavar="ID", help=f"a registered env id: {', '.join(ENV_IDS)}")
+    r.add_argument("--filter", default="adaptive", choices=_core.FILTER_MODES, help="filter mode")
+    r.add_argument(
+        "--policy", default="random",
+        help="random, constant, or a trained SB3 model (its .zip or run folder; run with the env keywords in the config.json beside it)",
+    )
+    r.add_argument("--seed", type=int, default=0, help="seed of the env's start and of the random policy")
+    r.add_argument("--steps", type=_count, default=300, help="most steps drawn (the episode may end before)")
+    r.add_argument("--out", default="episode.gif", help="the GIF file to write")
+    r.add_argument("--force", action="store_true", help="overwrite --out if it exists")
     r.set_defaults(func=_render)
 
-    b = sub.add_parser("bench", help="steps per second of the filter, the env and the vector env")
-    b.add_argument("--seconds", type=float, default=1.0, help="time budget per measurement")
-    b.add_argument("--repeats", type=int, default=5)
-    b.add_argument(
-        "--filters", nargs="+", default=["adaptive", "backup", "none"], choices=_core.FILTER_MODES,
-        help="filter modes of the vector-env rows (default: adaptive backup none)",
-    )
+    b = command("bench", "steps per second of the filter, the env and the vector env")
+    b.add_argument("--seconds", type=float, default=1.0, help="time budget per measurement [s]")
+    b.add_argument("--repeats", type=_positive, default=5, help="measurements per row; the median is reported")
+    b.add_argument("--filters", nargs="+", default=["adaptive", "backup", "none"], choices=_core.FILTER_MODES, help="filter modes of the vector-env rows")
     b.set_defaults(func=_bench)
 
-    e = sub.add_parser("experiment", help="reproduce an experiment of the paper's Section IV: print its tables, write its figures")
-    e.add_argument("name", choices=[*EXPERIMENTS, "all"])
+    e = command("experiment", "reproduce an experiment of the paper's Section IV: print its tables, write its figures")
+    e.add_argument("name", choices=[*EXPERIMENTS, "all"], help="the experiment ('all' runs every one)")
     e.add_argument("--trials", type=_count, default=None, help="trials of the validity study (default: 400; beyond: 100000)")
-    e.add_argument("--seed", type=int, default=0)
-    e.add_argument("--out", default="docs/figures", help="directory for the PNG figures ('' to write none)")
+    e.add_argument("--seed", type=int, default=0, help="seed of the studies' starts and noise")
+    e.add_argument(
+        "--out", default="runs/experiments",
+        help="directory for the PNG figures ('' writes none; the committed figures: docs/figures with --force)",
+    )
+    e.add_argument("--force", action="store_true", help="overwrite figures that exist in --out")
     e.add_argument("--chance", default="exact", choices=[*_core.CHANCE_MODES, "all"], help="validity: chance-constraint form")
     e.add_argument("--mode", default="adaptive", choices=[*_core.FILTER_MODES, "all"], help="validity: filter mode")
-    e.add_argument("--alpha-range", type=float, nargs=2, default=None, metavar=("LO", "HI"), help="validity: range of the nominal alpha (default 0.1 1.0)")
-    e.add_argument("--sample", type=int, default=60, help="validity: trials drawn in the figure")
+    e.add_argument("--alpha-range", type=float, nargs=2, default=None, metavar=("LO", "HI"), help="validity: range of the nominal alpha (default: 0.1 1.0)")
+    e.add_argument("--sample", type=_count, default=60, help="validity: trials drawn in the figure")
     e.set_defaults(func=experiment_main)
 
     args = p.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except ValueError as e:  # bad input found past argparse (a model file, a scenario): a usage error
-        p.error(str(e))
+    except USAGE_ERRORS as err:
+        sub.choices[args.cmd].exit(2, f"{sub.choices[args.cmd].prog}: error: {err}\n")
 
 
 if __name__ == "__main__":

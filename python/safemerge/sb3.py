@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any, Iterable, Optional, Sequence, Union
 
@@ -140,13 +141,16 @@ def make_vec_env(n_envs: int, seed: Optional[int] = None, **env_kwargs: Any) -> 
     return venv
 
 
+def _model_file(path: Union[str, Path]) -> Path:
+    path = Path(path)
+    return path / "model.zip" if path.is_dir() else path
+
+
 def load_model(path: Union[str, Path]) -> BaseAlgorithm:
     """A trained PPO or SAC model, told apart by its saved policy class, from its .zip file or the
     folder holding `model.zip` (as `training/train.py` writes it). Raises `ValueError` for a
     missing file, a file that is not a saved SB3 model, or another algorithm's model."""
-    path = Path(path)
-    if path.is_dir():
-        path = path / "model.zip"
+    path = _model_file(path)
     if not path.is_file():
         raise ValueError(f"no model file at {str(path)!r}")
     try:
@@ -160,3 +164,17 @@ def load_model(path: Union[str, Path]) -> BaseAlgorithm:
         if issubclass(policy_class, base):
             return algo.load(path, device="cpu")
     raise ValueError(f"{str(path)!r} holds a {policy_class.__name__}, not a PPO or SAC policy")
+
+
+def load_run(path: Union[str, Path]) -> tuple[BaseAlgorithm, Optional[dict], dict]:
+    """A trained model (as `load_model`), the `config.json` that `training/train.py` writes beside
+    it (None when there is none) and the env keywords it was trained with but `filter` (which an
+    evaluation varies) and unset ones: `{"action": "accel_alpha", "alpha": 0.2}`, say."""
+    path = _model_file(path)
+    model = load_model(path)
+    config_path = path.parent / "config.json"
+    if not config_path.is_file():
+        return model, None, {}
+    config = json.loads(config_path.read_text())
+    kept = {k: v for k, v in config["env_kwargs"].items() if k != "filter" and v is not None}
+    return model, config, kept

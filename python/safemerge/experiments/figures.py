@@ -10,6 +10,25 @@ from .. import _core
 from .studies import CASE_ALPHAS, scenario
 
 
+#: One colour per filter mode in every figure (the evaluation's in training/evaluate.py too).
+MODE_COLOURS = {"none": "tab:gray", "fixed": "tab:orange", "paper": "tab:purple", "adaptive": "tab:green", "backup": "tab:blue"}
+# Lines of several modes often coincide (fixed, paper and adaptive apply the same actions on most
+# steps): adaptive is drawn wide and pale underneath, the others narrower, dashed or dotted, on top.
+_MODE_LINES = {
+    "none": {"ls": "-", "lw": 1.4, "zorder": 3},
+    "fixed": {"ls": "--", "lw": 1.6, "zorder": 4},
+    "paper": {"ls": ":", "lw": 2.2, "zorder": 5},
+    "adaptive": {"ls": "-", "lw": 4.0, "alpha": 0.45, "zorder": 2},
+    "backup": {"ls": "-.", "lw": 1.6, "zorder": 6},
+}
+
+
+def mode_style(mode: str) -> dict:
+    """Matplotlib line keywords of filter mode `mode`: its colour and a style that stays visible
+    where its line coincides with another mode's."""
+    return {"color": MODE_COLOURS[mode], **_MODE_LINES[mode]}
+
+
 def _plt():
     import matplotlib
 
@@ -41,7 +60,7 @@ def plot_validity(traces: list, study: dict, path) -> Path:
     hx.axvline(cfg["r_safe"], color="k", ls="--", lw=1.2)
     s = study["summary"]
     hx.set(xlabel="minimum distance per trial [m]", ylabel="trials",
-           title=f"{s['trials']} trials: {s['collisions']} collisions, {s['violation_trials']} below $R_{{safe}}$")
+           title=f"{s['trials']} trials:\n{s['collisions']} collisions, {s['violation_trials']} below $R_{{safe}}$")
     fig.tight_layout()
     return _save(fig, path)
 
@@ -79,29 +98,40 @@ def _save(fig, path) -> Path:
 
 def plot_fixed_vs_adaptive(res: dict, path) -> Path:
     """Distance, α and u over time; green: steps at which adaptive α is raised above ᾱ; red: steps
-    at which the fixed-α constraint set is empty (paper Fig. 3)."""
+    at which the fixed-α constraint set is empty (paper Fig. 3). Fixed α with the least-violation
+    fallback applies adaptive α's actions, so its line lies on adaptive's: dashed, on top."""
+    from matplotlib.patches import Patch
+
     plt = _plt()
     runs = res["runs"]
     fig, axs = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
-    styles = {"adaptive": ("tab:green", "-", "adaptive α"), "fixed_nominal": ("tab:red", "-", "fixed α, QP fails → ū (traditional CBF)"), "fixed": ("tab:gray", ":", "fixed α, least-violation fallback")}
+    fixed = MODE_COLOURS["fixed"]
+    styles = {
+        "adaptive": ("adaptive α", mode_style("adaptive")),
+        "fixed_nominal": ("fixed α, QP fails → ū (traditional CBF)", {"color": fixed, "ls": "-", "lw": 1.4, "zorder": 3}),
+        "fixed": ("fixed α, least-violation fallback", {"color": fixed, "ls": (0, (3, 3)), "lw": 1.6, "zorder": 4}),
+    }
     dt = res["dt"]
     for ax in axs:
         for lo, hi in runs["adaptive"]["raised_intervals"]:
-            ax.axvspan((lo - 0.5) * dt, (hi + 0.5) * dt, color="tab:green", alpha=0.25, lw=0)
+            ax.axvspan((lo - 0.5) * dt, (hi + 0.5) * dt, color=MODE_COLOURS["adaptive"], alpha=0.25, lw=0)
         for lo, hi in runs["fixed_nominal"]["infeasible_intervals"]:
             ax.axvspan((lo - 0.5) * dt, (hi + 0.5) * dt, color="tab:red", alpha=0.08, lw=0)
-    for key, (c, ls, label) in styles.items():
+    for key, (label, style) in styles.items():
         r = runs[key]
-        axs[0].plot(r["time"], r["distances"][:, 0], color=c, ls=ls, label=label)
-        axs[1].plot(r["time"], r["alpha"], color=c, ls=ls)
-        axs[2].plot(r["time"], r["u"], color=c, ls=ls)
-    axs[1].plot(runs["adaptive"]["time"], runs["adaptive"]["alpha_min"], color="k", lw=0.8, ls="--", label="α* (smallest feasible α)")
-    axs[0].axhline(res["r_safe"], color="k", ls="--", lw=1)
+        axs[0].plot(r["time"], r["distances"][:, 0], label=label, **style)
+        axs[1].plot(r["time"], r["alpha"], **style)
+        axs[2].plot(r["time"], r["u"], **style)
+    axs[1].plot(runs["adaptive"]["time"], runs["adaptive"]["alpha_min"], color="k", lw=0.8, ls="--", zorder=5, label="α* (smallest feasible α)")
+    axs[0].axhline(res["r_safe"], color="k", ls="--", lw=1, label="$R_{safe}$")
     fi = runs["fixed_nominal"]["infeasible_intervals"]
     ri = runs["adaptive"]["raised_intervals"]
     axs[0].set(ylabel="distance [m]", ylim=(0, 40),
                title=f"fixed α infeasible at steps {', '.join(f'{a}–{b}' for a, b in fi)}; adaptive α raised at steps {', '.join(f'{a}–{b}' for a, b in ri)}")
-    axs[0].legend(fontsize=8, loc="upper right")
+    bands = [Patch(color=MODE_COLOURS["adaptive"], alpha=0.25, lw=0, label="adaptive α raised above ᾱ"),
+             Patch(color="tab:red", alpha=0.08, lw=0, label="fixed-α constraint set empty")]
+    handles, _ = axs[0].get_legend_handles_labels()
+    axs[0].legend(handles=handles + bands, fontsize=8, loc="upper right")
     top = max(2.0, 1.3 * max(r["max_alpha"] for r in runs.values()))
     axs[1].set(ylabel="α [1/s]", ylim=(0, top))
     axs[1].legend(fontsize=8, loc="upper right")
@@ -180,13 +210,19 @@ def plot_initial_conditions(res: dict, path) -> Path:
 
 
 def plot_alpha_sweep(sweep: dict, path) -> Path:
+    """The rate of trials below R_safe (left) and collided (right) per ᾱ bin, one colour and
+    marker per variant; variants whose curves coincide stay visible (markers shrink, later on top)."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(8, 4))
+    fig, (ax_v, ax_c) = plt.subplots(1, 2, figsize=(11, 4.2), sharex=True)
     mids = [0.5 * (lo + hi) for lo, hi in sweep["bins"]]
-    for label, rows in sweep["rows"].items():
-        ax.plot(mids, [r["violation_rate"] for r in rows], marker="o", label=f"{label}: below R_safe")
-        ax.plot(mids, [r["collision_rate"] for r in rows], marker="x", ls="--", label=f"{label}: collision")
-    ax.set(xlabel="ᾱ (bin centre)", ylabel="fraction of trials", xscale="log", title=f"validity study, ᾱ ~ U(0.1, 15), {sweep['trials']} trials per curve")
-    ax.legend(fontsize=7)
+    markers, dashes = ("o", "s", "^", "D", "v"), ("-", "--", ":", "-.", (0, (5, 1)))
+    for i, (label, rows) in enumerate(sweep["rows"].items()):
+        style = {"color": f"C{i}", "marker": markers[i % 5], "ls": dashes[i % 5], "ms": 9 - 2 * (i % 3), "mfc": "none", "mew": 1.5, "zorder": 2 + i}
+        ax_v.plot(mids, [r["violation_rate"] for r in rows], label=label, **style)
+        ax_c.plot(mids, [r["collision_rate"] for r in rows], label=label, **style)
+    ax_v.set(xlabel="ᾱ (bin centre)", ylabel="fraction of trials", xscale="log", title="below $R_{safe}$")
+    ax_c.set(xlabel="ᾱ (bin centre)", xscale="log", title="collision")
+    ax_v.legend(fontsize=8)
+    fig.suptitle(f"validity study, ᾱ ~ U(0.1, 15), {sweep['trials']} trials per curve")
     fig.tight_layout()
     return _save(fig, path)

@@ -11,6 +11,7 @@ import numpy as np
 
 from .figures import plot_alpha, plot_alpha_sweep, plot_fixed_vs_adaptive, plot_initial_conditions, plot_validity, plot_validity_grid
 from .. import _core
+from .._preflight import refuse_overwrite, require_extra
 from .studies import VALIDITY_ALPHA_RANGE, alpha_effect, alpha_sweep, beyond, fixed_vs_adaptive, initial_conditions, validity, validity_traces
 
 
@@ -49,11 +50,24 @@ def _print(*a):
     print(*a, flush=True)
 
 
-def _run_validity(args) -> None:
+def _validity_runs(args) -> tuple[Sequence[str], Sequence[str], tuple]:
+    """The (modes, chances, alpha range) that `args` ask the validity study for."""
     modes = _core.FILTER_MODES if args.mode == "all" else (args.mode,)
     chances = _core.CHANCE_MODES if args.chance == "all" else (args.chance,)
+    return modes, chances, tuple(args.alpha_range) if args.alpha_range else VALIDITY_ALPHA_RANGE
+
+
+def _validity_figure(args) -> str:
+    modes, chances, ar = _validity_runs(args)
+    custom = "" if ar == VALIDITY_ALPHA_RANGE else f"_alpha{ar[0]:g}-{ar[1]:g}"
+    if len(modes) * len(chances) > 1:
+        return f"validity_grid{custom}.png"
+    return f"validity{custom}.png" if (modes[0], chances[0]) == ("adaptive", "exact") else f"validity_{modes[0]}_{chances[0]}{custom}.png"
+
+
+def _run_validity(args) -> None:
+    modes, chances, ar = _validity_runs(args)
     trials = 400 if args.trials is None else args.trials
-    ar = tuple(args.alpha_range) if args.alpha_range else VALIDITY_ALPHA_RANGE
     studies, panels = [], []
     for m in modes:
         for c in chances:
@@ -64,13 +78,10 @@ def _run_validity(args) -> None:
     _print(f"\n## validity: {trials} trials, seed {args.seed}, ᾱ ~ U({ar[0]:g}, {ar[1]:g}), one merging vehicle, η = 0.99, R_safe = 8 m\n")
     _print(validity_table(studies))
     if args.out:
-        custom = "" if ar == VALIDITY_ALPHA_RANGE else f"_alpha{ar[0]:g}-{ar[1]:g}"
         if len(panels) == 1:
-            m, c = modes[0], chances[0]
-            name = f"validity{custom}.png" if (m, c) == ("adaptive", "exact") else f"validity_{m}_{c}{custom}.png"
-            path = plot_validity(panels[0][1], panels[0][0], Path(args.out) / name)
+            path = plot_validity(panels[0][1], panels[0][0], Path(args.out) / _validity_figure(args))
         else:
-            path = plot_validity_grid(panels, Path(args.out) / f"validity_grid{custom}.png")
+            path = plot_validity_grid(panels, Path(args.out) / _validity_figure(args))
         _print(f"\nfigure: {path}")
 
 
@@ -141,13 +152,26 @@ def _run_beyond(args) -> None:
 
 #: `safemerge experiment NAME`: the experiments in the order `all` runs them.
 EXPERIMENTS = {"validity": _run_validity, "fixed_vs_adaptive": _run_fixed, "alpha": _run_alpha, "initial_conditions": _run_cases, "beyond": _run_beyond}
+#: The figures each experiment writes into --out (known before it runs, so that nothing is
+#: computed for a run that would overwrite a figure).
+FIGURES = {
+    "validity": lambda args: [_validity_figure(args)],
+    "fixed_vs_adaptive": lambda args: ["fixed_vs_adaptive.png"],
+    "alpha": lambda args: ["alpha_behind.png", "alpha_ahead.png"],
+    "initial_conditions": lambda args: ["initial_conditions.png"],
+    "beyond": lambda args: ["alpha_sweep.png"],
+}
 
 
 def main(args) -> int:
-    """`safemerge experiment NAME`: prints the tables (Markdown) and writes the figures to --out."""
-    if args.out:
-        Path(args.out).mkdir(parents=True, exist_ok=True)
+    """`safemerge experiment NAME`: prints the tables (Markdown) and writes the figures to --out.
+    Before any work: matplotlib must be installed when figures are asked for, and no figure in
+    --out may exist unless `args.force`."""
     which = list(EXPERIMENTS) if args.name == "all" else [args.name]
+    if args.out:
+        require_extra("matplotlib", "plot", "safemerge experiment (its figures; --out '' writes none)")
+        refuse_overwrite([Path(args.out) / f for name in which for f in FIGURES[name](args)], getattr(args, "force", False))
+        Path(args.out).mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     for name in which:
         EXPERIMENTS[name](args)
