@@ -47,7 +47,7 @@ def test_render_loads_a_trained_model_by_its_algorithm(tmp_path):
         path = tmp_path / f"{cls.__name__}.zip"
         cls("MlpPolicy", make_vec_env(1, seed=0), seed=0, device="cpu", **kw).learn(16).save(path)
         assert type(load_model(path)) is cls
-        assert main(["render", "--policy", str(path), "--steps", "3", "--out", str(tmp_path / "ep.gif")]) == 0
+        assert main(["render", "--policy", str(path), "--steps", "3", "--out", str(tmp_path / f"{cls.__name__}.gif")]) == 0
 
 
 @pytest.mark.parametrize("content, why", [(b"not a zip", "not a saved SB3 model"), (None, "no model file")])
@@ -75,3 +75,166 @@ def test_option_choices_are_the_cores_names(capsys):
             main(argv)
         err = capsys.readouterr().err
         assert "invalid choice: 'magic'" in err and all(repr(m) in err for m in names), err
+
+
+# --- the newcomer's path (issue 14) ---------------------------------------------------------
+
+ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
+
+
+def _option_entries(help_text: str) -> dict:
+    """The options section of an argparse help text: {'--flag': 'its help, joined'}."""
+    entries, current = {}, None
+    section = help_text.split("options:", 1)[1]
+    for line in section.splitlines():
+        if line.startswith("  -"):
+            flag, _, rest = line.strip().partition("  ")
+            current = flag.split(",")[-1].split()[0]
+            entries[current] = rest.strip()
+        elif line.startswith("   ") and current is not None:
+            entries[current] += " " + line.strip()
+        elif line.strip():
+            current = None  # another section
+    return entries
+
+
+def _help(main_fn, argv, capsys) -> str:
+    with pytest.raises(SystemExit) as e:
+        main_fn(argv)
+    assert e.value.code == 0
+    return capsys.readouterr().out
+
+
+@pytest.mark.parametrize("command", ["demo", "render", "bench", "experiment", "training.train", "training.evaluate", "training.main_job"])
+def test_help_shows_every_options_default_and_choices(command, capsys, monkeypatch):
+    if command.startswith("training."):
+        pytest.importorskip("stable_baselines3")
+        import importlib
+
+        monkeypatch.syspath_prepend(str(ROOT))
+        text = _help(importlib.import_module(command).main, ["--help"], capsys)
+    else:
+        text = _help(main, [command, "--help"], capsys)
+    entries = _option_entries(text)
+    assert len(entries) >= 4, text
+    for flag, help_text in entries.items():
+        if flag == "--help":
+            continue
+        assert "(default" in help_text, f"{command} {flag}: {help_text!r}"
+    if command in ("render", "training.train", "training.evaluate"):
+        assert "{none,fixed,paper,adaptive,backup}" in text  # accepted values of --filter(s)
+
+
+def test_option_entries_parser_sees_a_missing_default():
+    # The parser of the test above can fail: an option without a default in its help is found.
+    text = "usage: x\n\noptions:\n  -h, --help  show\n  --a A       an a (default: 1)\n  --b B       a b\n              on two lines\n"
+    assert _option_entries(text) == {"--help": "show", "--a": "an a (default: 1)", "--b": "a b on two lines"}
+
+
+def test_unknown_scenario_is_one_line_and_exit_2(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["demo", "--scenario", "nosuch"])
+    assert e.value.code == 2
+    out, err = capsys.readouterr()
+    assert out == ""  # no table header before the error
+    assert err.count("\n") == 1 and "nosuch" in err and "`scenario`" in err and "default" in err, err
+
+
+def test_unknown_env_id_is_refused_by_name(capsys, tmp_path):
+    with pytest.raises(SystemExit) as e:
+        main(["render", "--env", "NoSuch-v0", "--out", str(tmp_path / "ep.gif")])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert "--env" in err and "NoSuch-v0" in err and "SafeMerge-v0" in err, err
+    assert not (tmp_path / "ep.gif").exists()
+
+
+def test_render_without_pillow_names_the_extra_and_writes_nothing(tmp_path, capsys, monkeypatch):
+    monkeypatch.setitem(__import__("sys").modules, "PIL", None)
+    monkeypatch.setitem(__import__("sys").modules, "PIL.Image", None)
+    with pytest.raises(SystemExit) as e:
+        main(["render", "--steps", "3", "--out", str(tmp_path / "sub" / "ep.gif")])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "pip install 'safemerge[render]'" in err, err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_experiment_without_matplotlib_names_the_extra_before_any_work(tmp_path, capsys, monkeypatch):
+    sys_modules = __import__("sys").modules
+    for name in [m for m in sys_modules if m == "matplotlib" or m.startswith("matplotlib.")]:
+        monkeypatch.delitem(sys_modules, name)
+    monkeypatch.setitem(sys_modules, "matplotlib", None)
+    with pytest.raises(SystemExit) as e:
+        main(["experiment", "fixed_vs_adaptive", "--out", str(tmp_path / "figs")])
+    assert e.value.code == 2
+    out, err = capsys.readouterr()
+    assert out == "" and "pip install 'safemerge[plot]'" in err, (out, err)  # no table printed first
+    assert not (tmp_path / "figs").exists()
+    # The tables alone need no matplotlib.
+    assert main(["experiment", "fixed_vs_adaptive", "--out", ""]) == 0
+
+
+def test_a_second_render_refuses_without_force_and_keeps_the_first(tmp_path, capsys):
+    pytest.importorskip("PIL.Image")
+    out = tmp_path / "ep.gif"
+    assert main(["render", "--steps", "5", "--seed", "1", "--out", str(out)]) == 0
+    first = out.read_bytes()
+    with pytest.raises(SystemExit) as e:
+        main(["render", "--steps", "8", "--seed", "2", "--out", str(out)])
+    assert e.value.code == 2
+    assert "--force" in capsys.readouterr().err and out.read_bytes() == first
+    assert main(["render", "--steps", "8", "--seed", "2", "--out", str(out), "--force"]) == 0
+    assert out.read_bytes() != first
+
+
+def test_a_second_experiment_refuses_without_force_and_keeps_the_first(tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    argv = ["experiment", "validity", "--trials", "5", "--sample", "2", "--out", str(tmp_path)]
+    assert main(argv) == 0
+    fig = tmp_path / "validity.png"
+    first, mtime = fig.read_bytes(), fig.stat().st_mtime_ns
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2
+    out, err = capsys.readouterr()
+    assert out == "" and str(fig) in err and "--force" in err, err  # refused before the study ran
+    assert fig.read_bytes() == first and fig.stat().st_mtime_ns == mtime
+    assert main([*argv, "--force"]) == 0 and fig.stat().st_mtime_ns != mtime
+
+
+def test_experiment_writes_into_runs_experiments_by_default(tmp_path, monkeypatch):
+    pytest.importorskip("matplotlib")
+    monkeypatch.chdir(tmp_path)
+    assert main(["experiment", "fixed_vs_adaptive"]) == 0
+    assert [p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*.png")] == ["runs/experiments/fixed_vs_adaptive.png"]
+
+
+def test_render_runs_a_model_with_its_training_keywords(tmp_path, capsys, monkeypatch):
+    # A model trained with --action accel_alpha acts with 2 components: render builds its env
+    # from the run's config.json, given the run folder or its model.zip.
+    pytest.importorskip("PIL.Image")
+    pytest.importorskip("stable_baselines3")
+    monkeypatch.syspath_prepend(str(ROOT))
+    import gymnasium as gym
+
+    from training.train import train
+
+    run = train("ppo", "adaptive", action="accel_alpha", alpha=0.5, timesteps=256, n_envs=2, out=tmp_path / "run", progress_bar=False)
+    made = []
+    real_make = gym.make
+    monkeypatch.setattr(gym, "make", lambda *a, **kw: made.append(kw) or real_make(*a, **kw))
+    for policy in (tmp_path / "run", run["model"]):
+        assert main(["render", "--policy", str(policy), "--steps", "4", "--out", str(tmp_path / "ep.gif"), "--force"]) == 0
+    assert all(kw["action"] == "accel_alpha" and kw["alpha"] == 0.5 and kw["filter"] == "adaptive" for kw in made), made
+    # Without its config.json, the same model meets the default env: refused with both shapes named.
+    bare = tmp_path / "bare.zip"
+    bare.write_bytes((tmp_path / "run" / "model.zip").read_bytes())
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as e:
+        main(["render", "--policy", str(bare), "--out", str(tmp_path / "bare.gif")])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert "`policy`" in err and "(2,)" in err and "(1,)" in err and "config.json" in err, err
+    assert not (tmp_path / "bare.gif").exists()

@@ -111,3 +111,21 @@ def test_cli_trial_counts(capsys):
     with pytest.raises(SystemExit):
         main(["experiment", "validity", "--trials", "-5"])
     assert "--trials" in capsys.readouterr().err
+
+
+def test_every_filter_mode_has_one_colour_and_a_style():
+    from safemerge import _core
+    from safemerge.experiments.figures import MODE_COLOURS, mode_style
+
+    assert set(MODE_COLOURS) == set(_core.FILTER_MODES)
+    assert len(set(MODE_COLOURS.values())) == len(MODE_COLOURS)  # one colour per mode, none shared
+    styles = {m: mode_style(m) for m in _core.FILTER_MODES}
+    assert all(s["color"] == MODE_COLOURS[m] for m, s in styles.items())
+    # Modes whose lines coincide differ in dash pattern or width, so none hides another.
+    assert len({(s["ls"], s["lw"]) for s in styles.values()}) == len(styles)
+
+
+def test_alpha_sweep_figure_is_written(tmp_path):
+    pytest.importorskip("matplotlib")
+    sweep = ex.alpha_sweep(200, seed=0)
+    assert ex.plot_alpha_sweep(sweep, tmp_path / "s.png").stat().st_size > 0

@@ -112,3 +112,83 @@ def test_evaluation_defaults_to_every_filter_mode(training_on_path, monkeypatch)
     monkeypatch.setattr(evaluate, "format_table", lambda rows: "")
     evaluate.main(["--policies", "constant"])
     assert tuple(seen["filters"]) == _core.FILTER_MODES
+
+
+def test_a_second_training_run_refuses_without_force_and_keeps_the_first(tmp_path, capsys, training_on_path):
+    from training import train as train_script
+
+    out = tmp_path / "run"
+    argv = ["--timesteps", "256", "--n-envs", "2", "--no-progress", "--out", str(out)]
+    assert train_script.main(argv) == 0
+    before = {p.name: (p.read_bytes(), p.stat().st_mtime_ns) for p in out.iterdir() if p.is_file()}
+    assert set(before) == {"model.zip", "config.json"}
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as e:
+        train_script.main(argv)
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert "--force" in err and str(out) in err, err
+    assert {p.name: (p.read_bytes(), p.stat().st_mtime_ns) for p in out.iterdir() if p.is_file()} == before
+    assert train_script.main([*argv, "--seed", "1", "--force"]) == 0
+    assert (out / "model.zip").read_bytes() != before["model.zip"][0]
+
+
+def test_main_job_refuses_an_earlier_run_before_training(tmp_path, training_on_path):
+    from training.main_job import run
+
+    (tmp_path / "eval").mkdir()
+    (tmp_path / "eval" / "eval.json").write_text("[]")
+    with pytest.raises(FileExistsError, match="eval.json"):
+        run(tmp_path, timesteps=256, episodes=2, progress_bar=False)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["eval"]  # nothing trained, nothing written
+    assert (tmp_path / "eval" / "eval.json").read_text() == "[]"
+
+
+def test_main_job_quick_has_its_own_folder(training_on_path, monkeypatch):
+    from training import main_job
+
+    seen = []
+    monkeypatch.setattr(main_job, "run", lambda out, *a, **kw: seen.append((out, a, kw)))
+    main_job.main(["--quick"])
+    main_job.main([])
+    main_job.main(["--quick", "--out", "elsewhere", "--threads", "2"])
+    assert [s[0] for s in seen] == ["runs/main-quick", "runs/main", "elsewhere"]
+    assert seen[0][1][:2] == (4096, 20) and seen[1][1][:2] == (200_000, 500)
+    assert [s[2]["threads"] for s in seen] == [1, 1, 2]
+
+
+def test_evaluation_without_matplotlib_names_the_extra_before_any_work(tmp_path, capsys, monkeypatch, training_on_path):
+    from training import evaluate
+
+    for name in [m for m in sys.modules if m == "matplotlib" or m.startswith("matplotlib.")]:
+        monkeypatch.delitem(sys.modules, name)
+    monkeypatch.setitem(sys.modules, "matplotlib", None)
+    monkeypatch.setattr(evaluate, "run_cell", lambda *a: pytest.fail("the matrix ran before the check"))
+    with pytest.raises(SystemExit) as e:
+        evaluate.main(["--policies", "constant", "--out", str(tmp_path / "eval")])
+    assert e.value.code == 2
+    assert "pip install 'safemerge[plot]'" in capsys.readouterr().err
+    assert not (tmp_path / "eval").exists()
+
+
+def test_the_progress_bar_total_is_the_steps_sb3_takes(tmp_path, training_on_path, monkeypatch):
+    # SB3 ends only after a whole rollout: PPO's 128 steps x 16 envs make 200,000 asked 98 rollouts
+    # (200,704 steps); SAC collects 1 step per env per call.
+    from stable_baselines3 import PPO, SAC
+
+    from safemerge.sb3 import make_vec_env
+    from training.train import steps_to_run, train
+
+    ppo = PPO("MlpPolicy", make_vec_env(16, seed=0), n_steps=128, batch_size=512, device="cpu")
+    assert steps_to_run(ppo, 200_000) == 200_704 and steps_to_run(ppo, 2048) == 2048 and steps_to_run(ppo, 2049) == 4096
+    sac = SAC("MlpPolicy", make_vec_env(3, seed=0), learning_starts=0, device="cpu")
+    assert steps_to_run(sac, 100) == 102
+    totals = []
+    for cls in (PPO, SAC):  # the total SB3's progress bar is given
+        learn = cls.learn
+        monkeypatch.setattr(cls, "learn", lambda self, total_timesteps, *a, _learn=learn, **kw: totals.append(total_timesteps) or _learn(self, total_timesteps, *a, **kw))
+    for algo, asked in (("ppo", 300), ("sac", 301)):
+        run = train(algo, "adaptive", timesteps=asked, n_envs=2, out=tmp_path / algo, progress_bar=False)
+        config = json.loads(Path(run["config"]).read_text())
+        assert config["timesteps"] == asked
+        assert config["num_timesteps"] == totals[-1] == {"ppo": 512, "sac": 302}[algo]

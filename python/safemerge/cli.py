@@ -15,12 +15,12 @@ USAGE_ERRORS = (ValueError, *PREFLIGHT_ERRORS)
 
 
 class HelpFormatter(argparse.RawDescriptionHelpFormatter):
-    """Every option's help ends with its default, unless the help text already states it; the
+    """Every option's help ends with its default, unless the help text states it as "(default: ..."; the
     description keeps its line breaks. Shared by `safemerge` and the `training` scripts."""
 
     def _get_help_string(self, action):
         text = action.help or ""
-        if not action.option_strings or action.default is argparse.SUPPRESS or "default" in text:
+        if not action.option_strings or action.default is argparse.SUPPRESS or "(default" in text:
             return text
         d = action.default
         if isinstance(action, argparse._StoreTrueAction):
