@@ -144,8 +144,9 @@ def plot_bars(rows: Sequence[dict], path: Path) -> None:
             ax.bar(x + (j - (len(filters) - 1) / 2) * width, values, width, label=f, color=MODE_COLOURS[f])
         ax.set_title(title)
         ax.set_xticks(x, policies, rotation=20)
-    axes.flat[0].legend(title="filter")
-    fig.tight_layout()
+    # Above the panels, where no bar is.
+    fig.legend(*axes.flat[0].get_legend_handles_labels(), title="filter", loc="upper center", ncol=len(filters))
+    fig.tight_layout(rect=(0, 0, 1, 0.94))
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
@@ -178,7 +179,8 @@ def plot_example(spec: str, filters: Iterable[str], seed: int, path: Path, scena
         ax_d.plot(tr["t"], tr["distance"], label=f, **mode_style(f))
         if f != "none":
             ax_a.plot(tr["t"], tr["alpha"], label=f"α ({f})", **mode_style(f))
-            ax_a.plot(tr["t"], tr["alpha_min"], color=MODE_COLOURS[f], ls=(0, (1, 3)), lw=1.0, zorder=1, label=f"α_min ({f})")
+            thin = {**mode_style(f), "ls": (0, (1, 2)), "lw": 1.0, "alpha": 1.0, "zorder": 1}
+            ax_a.plot(tr["t"], tr["alpha_min"], label=f"α_min ({f})", **thin)
     ax_d.axhline(r_safe, color="k", ls="--", lw=1, label="R_safe")
     ax_d.set_ylabel("smallest distance [m]")
     ax_d.set_title(f"policy {name}, seed {seed}")

@@ -13,13 +13,14 @@ from .studies import CASE_ALPHAS, scenario
 #: One colour per filter mode in every figure (the evaluation's in training/evaluate.py too).
 MODE_COLOURS = {"none": "tab:gray", "fixed": "tab:orange", "paper": "tab:purple", "adaptive": "tab:green", "backup": "tab:blue"}
 # Lines of several modes often coincide (fixed, paper and adaptive apply the same actions on most
-# steps): adaptive is drawn wide and pale underneath, the others narrower, dashed or dotted, on top.
+# steps): adaptive is drawn wide and pale underneath, the others narrower, dashed or dotted, on top,
+# each with markers at its own offset so that every mode shows even where all lines are one.
 _MODE_LINES = {
     "none": {"ls": "-", "lw": 1.4, "zorder": 3},
-    "fixed": {"ls": "--", "lw": 1.6, "zorder": 4},
-    "paper": {"ls": ":", "lw": 2.2, "zorder": 5},
+    "fixed": {"ls": "--", "lw": 1.6, "zorder": 4, "marker": "s", "ms": 4, "markevery": (0, 15)},
+    "paper": {"ls": ":", "lw": 2.2, "zorder": 5, "marker": "^", "ms": 5, "markevery": (5, 15)},
     "adaptive": {"ls": "-", "lw": 4.0, "alpha": 0.45, "zorder": 2},
-    "backup": {"ls": "-.", "lw": 1.6, "zorder": 6},
+    "backup": {"ls": "-.", "lw": 1.6, "zorder": 6, "marker": "o", "ms": 4, "markevery": (10, 15)},
 }
 
 
