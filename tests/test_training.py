@@ -71,7 +71,7 @@ def test_bad_flags_are_refused_by_name(module, argv, capsys, training_on_path):
         importlib.import_module(module).main(argv)
     assert e.value.code == 2
     err = capsys.readouterr().err
-    assert "error" in err and ("--" in err or "nothing to evaluate" in err or "invalid model" in err), err
+    assert "error" in err and ("--" in err or "nothing to evaluate" in err or "invalid policy 'nowhere/model.zip'" in err), err
 
 
 @pytest.mark.parametrize("script", ["train", "evaluate", "main_job"])
@@ -192,3 +192,14 @@ def test_the_progress_bar_total_is_the_steps_sb3_takes(tmp_path, training_on_pat
         config = json.loads(Path(run["config"]).read_text())
         assert config["timesteps"] == asked
         assert config["num_timesteps"] == totals[-1] == {"ppo": 512, "sac": 302}[algo]
+
+
+def test_evaluation_of_an_unknown_scenario_is_one_line(tmp_path, capsys, training_on_path):
+    from training import evaluate
+
+    with pytest.raises(SystemExit) as e:
+        evaluate.main(["--scenario", "nosuch", "--out", str(tmp_path / "eval")])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "`scenario`" in err and "nosuch" in err, err
+    assert not (tmp_path / "eval").exists()

@@ -22,8 +22,8 @@ import numpy as np
 
 import safemerge as sm
 from safemerge import _core
-from safemerge._preflight import PREFLIGHT_ERRORS, refuse_overwrite, require_extra
-from safemerge.cli import HelpFormatter
+from safemerge._preflight import refuse_overwrite, require_extra
+from safemerge.cli import USAGE_ERRORS, HelpFormatter
 from safemerge.experiments.figures import MODE_COLOURS, mode_style
 
 if not __package__:  # run as a file (python training/evaluate.py): import `training` from the repository root
@@ -254,9 +254,7 @@ def main(argv=None) -> int:
         p.error("nothing to evaluate: give --policies or --models")
     try:
         rows = evaluate(args.policies, args.models, args.filters, args.episodes, args.seed, args.out, args.example, args.scenario, args.force)
-    except ValueError as e:
-        p.error(str(e))
-    except PREFLIGHT_ERRORS as e:
+    except USAGE_ERRORS as e:  # a bad scenario or model file, an earlier run in --out, a missing extra
         p.exit(2, f"{p.prog}: error: {e}\n")
     print(format_table(rows))
     print(f"\nwrote {args.out}/eval.csv, eval.json, bars.png, example.png")
