@@ -49,7 +49,10 @@ def overlay(frame: np.ndarray, lines: list[str]):
 
     image = Image.fromarray(frame)
     draw = ImageDraw.Draw(image, "RGBA")
-    font = ImageFont.load_default(size=13)
+    try:
+        font = ImageFont.load_default(size=13)
+    except TypeError:  # Pillow < 10.1: the fixed-size bitmap font
+        font = ImageFont.load_default()
     text = "\n".join(lines)
     left, top, right, bottom = draw.multiline_textbbox((8, 6), text, font=font, spacing=3)
     draw.rectangle((left - 5, top - 4, right + 5, bottom + 4), fill=(0, 0, 0, 150))
