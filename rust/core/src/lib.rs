@@ -7,12 +7,14 @@
 //! * [`env`]: the RL env, the batch of envs, the observation, the `gymnasium.make` keywords.
 //! * [`study`]: the paper's experiments. [`render`]: a top-down picture.
 //! * [`error`]: the one error type; [`names`]: names and field lists defined once.
+//! * [`snapshot`]: saved states (Python's pickles).
 
 pub mod env;
 pub mod error;
 pub mod filter;
 pub mod names;
 pub mod render;
+pub mod snapshot;
 pub mod study;
 pub mod world;
 

@@ -3,6 +3,8 @@
 //! observation in `observation.rs`, so that the single env and the Rust batch share one
 //! implementation.
 
+use serde::{Deserialize, Serialize};
+
 use super::config::{ActionMode, EnvConfig};
 use super::observation::observe;
 use crate::error::{Error, Result};
@@ -43,8 +45,10 @@ pub struct Transition {
     pub info: StepInfo,
 }
 
-/// One merging env: a simulator plus observation, reward and episode logic.
-#[derive(Debug, Clone)]
+/// One merging env: a simulator plus observation, reward and episode logic. Its saved state
+/// ([`crate::snapshot`]) is the simulator's, the configuration and the episode's progress.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(into = "EnvState", try_from = "EnvState")]
 pub struct MergeEnv {
     sim: Simulator,
     cfg: EnvConfig,
@@ -52,6 +56,41 @@ pub struct MergeEnv {
     done: bool,
     /// Scratch: indices of the other vehicles by distance.
     order: Vec<usize>,
+}
+
+/// What an env's saved state holds (the rest is scratch).
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct EnvState {
+    sim: Simulator,
+    cfg: EnvConfig,
+    prev_u: f64,
+    done: bool,
+}
+
+impl From<MergeEnv> for EnvState {
+    fn from(e: MergeEnv) -> Self {
+        EnvState {
+            sim: e.sim,
+            cfg: e.cfg,
+            prev_u: e.prev_u,
+            done: e.done,
+        }
+    }
+}
+
+impl TryFrom<EnvState> for MergeEnv {
+    type Error = Error;
+    fn try_from(s: EnvState) -> Result<Self> {
+        s.cfg.validate()?;
+        Ok(MergeEnv {
+            sim: s.sim,
+            cfg: s.cfg,
+            prev_u: s.prev_u,
+            done: s.done,
+            order: Vec::new(),
+        })
+    }
 }
 
 impl MergeEnv {

@@ -152,7 +152,7 @@ pub fn predict(inp: &FilterInput<'_>, z: f64, dt: f64, tracks: &mut Vec<Track>) 
 }
 
 /// A backup maneuver, by the speed it goes to.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Backup {
     /// v_min: stop (or slow to the lowest speed).
     Stop,
@@ -198,7 +198,7 @@ const SPEED_EPS: f64 = 1e-9;
 /// A plan's horizon: `steps` steps from the current state, whose margins are those of steps
 /// `aged + 1 ..= aged + steps` of the plan as first checked (`aged` steps ago), so that following
 /// a committed plan never loosens its margins.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Window {
     pub steps: usize,
     pub aged: usize,
@@ -590,16 +590,25 @@ const BISECT_TOL: f64 = 1e-4;
 /// The stateful part of the `backup` rule: the committed backup and how many steps of its
 /// window are left (the plan checked at step t covers steps t+1..t+w; the next step checks the
 /// same plan over w − 1, so the committed backup stays valid noise-free: recursive feasibility).
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
 pub struct Lookahead {
     commit: Option<(Backup, Window)>,
+    #[serde(skip)]
     scratch: Scratch,
+    #[serde(skip)]
     order: Vec<(f64, Backup)>,
 }
 
 impl Lookahead {
     pub fn reset(&mut self) {
         self.commit = None;
+    }
+
+    /// Whether the committed plan's window lies within a window of `steps` steps (a restored
+    /// state's check: a plan is committed over at most the configured window).
+    pub fn commit_within(&self, steps: usize) -> bool {
+        self.commit
+            .is_none_or(|(_, w)| w.steps.checked_add(w.aged).is_some_and(|n| n <= steps))
     }
 
     pub fn committed(&self) -> Option<Backup> {

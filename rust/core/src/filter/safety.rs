@@ -2,6 +2,7 @@
 //! the state (the pairwise terms, the effective bounds, α*) and hands the decision to the rule
 //! of its mode (`modes/`).
 
+use serde::{Deserialize, Serialize};
 use statrs::distribution::{ContinuousCDF, Normal};
 
 use super::cbf::{pair_term, Agent, PairTerm, Vec2};
@@ -30,7 +31,7 @@ pub struct FilterInput<'a> {
 /// The outcome of one filter call, for an action `U`: f64 in the 1-D form ([`FilterStep`]),
 /// Vec2 in the planar form ([`PlanarStep`]). Per-vehicle terms are in [`SafetyFilter::terms`],
 /// the bounds used in [`SafetyFilter::bounds`].
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Step<U> {
     /// The applied acceleration.
     pub u: U,
@@ -118,8 +119,10 @@ impl Fields for FilterStep {
 }
 
 /// The safety filter: its configuration, the rule of its mode (with the rule's state), and the
-/// per-vehicle terms of the last call.
-#[derive(Debug, Clone)]
+/// per-vehicle terms of the last call. Its saved state ([`crate::snapshot`]) is the
+/// configuration and the rule's state.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(into = "FilterState", try_from = "FilterState")]
 pub struct SafetyFilter {
     pub(super) cfg: FilterConfig,
     /// k·Φ⁻¹(η).
@@ -131,6 +134,39 @@ pub struct SafetyFilter {
     /// Scratch of [`Self::backup_exists`].
     tracks: Vec<lookahead::Track>,
     scratch: lookahead::Scratch,
+}
+
+/// What a filter's saved state holds: the rest is derived (k·Φ⁻¹(η)) or the last call's output.
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FilterState {
+    config: FilterConfig,
+    rule: RuleState,
+}
+
+impl From<SafetyFilter> for FilterState {
+    fn from(f: SafetyFilter) -> Self {
+        FilterState {
+            config: f.cfg,
+            rule: f.rule,
+        }
+    }
+}
+
+impl TryFrom<FilterState> for SafetyFilter {
+    type Error = Error;
+    fn try_from(s: FilterState) -> Result<Self> {
+        let mut f = SafetyFilter::new(s.config)?;
+        if s.rule.mode() != s.config.mode || !s.rule.state_fits(&s.config) {
+            return Err(Error::param(
+                "filter.rule",
+                format!("{:?}", s.rule),
+                format!("the state of a `{}` rule", s.config.mode.name()),
+            ));
+        }
+        f.rule = s.rule;
+        Ok(f)
+    }
 }
 
 impl SafetyFilter {

@@ -4,6 +4,7 @@ use std::sync::Arc;
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
 
 use super::driver::{self, DriverKind};
 use super::road::Road;
@@ -25,7 +26,7 @@ thread_local! {
 }
 
 /// What one step did and where it left the world.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct StepRecord {
     /// Simulated time after the step (s).
     pub time: f64,
@@ -56,7 +57,10 @@ impl Fields for StepRecord {
 }
 
 /// A seeded simulator. One RNG stream per simulator; `reset(Some(seed))` is reproducible bit for bit.
-#[derive(Debug, Clone)]
+/// Its saved state ([`crate::snapshot`]) includes the stream: a restored simulator continues
+/// bit for bit.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(into = "SimState", try_from = "SimState")]
 pub struct Simulator {
     /// Shared by the clones of a batch: its hot fields stay in one place in the cache.
     scenario: Arc<Scenario>,
@@ -71,6 +75,65 @@ pub struct Simulator {
     /// Scratch: the vehicle configurations of the current start.
     sampled: Vec<VehicleConfig>,
     last: StepRecord,
+}
+
+/// What a simulator's saved state holds: the rest is derived (the road, the distances) or scratch.
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SimState {
+    scenario: Scenario,
+    filter: SafetyFilter,
+    rng: ChaCha8Rng,
+    ego: Vehicle,
+    others: Vec<Vehicle>,
+    steps_done: usize,
+    started: bool,
+    last: StepRecord,
+}
+
+impl From<Simulator> for SimState {
+    fn from(s: Simulator) -> Self {
+        SimState {
+            scenario: Arc::unwrap_or_clone(s.scenario),
+            filter: s.filter,
+            rng: s.rng,
+            ego: s.ego,
+            others: s.others,
+            steps_done: s.steps_done,
+            started: s.started,
+            last: s.last,
+        }
+    }
+}
+
+impl TryFrom<SimState> for Simulator {
+    type Error = Error;
+    fn try_from(s: SimState) -> Result<Self> {
+        s.scenario.validate()?;
+        if s.filter.config() != &s.scenario.filter {
+            return Err(Error::param(
+                "filter",
+                format!("{:?}", s.filter.config()),
+                "the scenario's filter settings",
+            ));
+        }
+        let road = Road::new(s.scenario.road.ramp_angle_deg);
+        let mut sim = Simulator {
+            scenario: Arc::new(s.scenario),
+            road,
+            filter: s.filter,
+            rng: s.rng,
+            ego: s.ego,
+            others: s.others,
+            steps_done: s.steps_done,
+            started: s.started,
+            distances: Vec::new(),
+            sampled: Vec::new(),
+            last: s.last,
+        };
+        sim.update_distances();
+        Ok(sim)
+    }
 }
 
 impl Simulator {

@@ -3,13 +3,14 @@
 
 use rand::Rng;
 use rand_distr::StandardNormal;
+use serde::{Deserialize, Serialize};
 
 use super::driver::DriverKind;
 use super::road::{Lane, Road};
 use super::scenario::{EgoConfig, NoiseConfig, VehicleConfig};
 use crate::filter::{Agent, Mat2, Route, Vec2};
 
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Vehicle {
     pub lane: Lane,
     pub s: f64,

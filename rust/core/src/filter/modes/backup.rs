@@ -6,10 +6,11 @@ use super::{Adaptive, Context, Rule};
 use crate::filter::lookahead::{self, Check, Lookahead, Scene, Track};
 use crate::filter::safety::FilterStep;
 
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
 pub struct Backup {
     /// The committed backup and the look-ahead's buffers.
     look: Lookahead,
+    #[serde(skip)]
     tracks: Vec<Track>,
 }
 
@@ -40,5 +41,9 @@ impl Rule for Backup {
 
     fn reset(&mut self) {
         self.look.reset();
+    }
+
+    fn state_fits(&self, cfg: &crate::filter::FilterConfig) -> bool {
+        self.look.commit_within(cfg.backup_steps())
     }
 }

@@ -24,6 +24,12 @@ pub trait Rule: Clone + std::fmt::Debug + Default {
     fn reset(&mut self) {
         *self = Self::default();
     }
+
+    /// Whether the state is one the rule can be in under `cfg` (a restored state is checked
+    /// with it, so that a tampered one raises instead of misbehaving).
+    fn state_fits(&self, _cfg: &FilterConfig) -> bool {
+        true
+    }
 }
 
 /// What the filter computed at the state, shared by the rules.

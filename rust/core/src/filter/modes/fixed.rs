@@ -3,7 +3,7 @@
 use super::{Context, Rule};
 use crate::filter::safety::FilterStep;
 
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Copy, Default, serde::Serialize, serde::Deserialize)]
 pub struct Fixed;
 
 impl Rule for Fixed {

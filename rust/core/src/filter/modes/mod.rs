@@ -52,8 +52,8 @@ macro_rules! modes {
             }
         }
 
-        /// The rule of a filter's mode, with its state.
-        #[derive(Debug, Clone)]
+        /// The rule of a filter's mode, with its state (saved with the filter's state).
+        #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
         pub enum RuleState {
             $( $variant($rule) ),+
         }
@@ -82,6 +82,12 @@ macro_rules! modes {
             pub fn reset(&mut self) {
                 match self {
                     $( RuleState::$variant(r) => r.reset() ),+
+                }
+            }
+
+            pub fn state_fits(&self, cfg: &crate::filter::FilterConfig) -> bool {
+                match self {
+                    $( RuleState::$variant(r) => r.state_fits(cfg) ),+
                 }
             }
 

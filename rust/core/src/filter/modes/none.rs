@@ -4,7 +4,7 @@
 use super::{Context, Rule};
 use crate::filter::safety::FilterStep;
 
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Copy, Default, serde::Serialize, serde::Deserialize)]
 pub struct Clip;
 
 impl Rule for Clip {

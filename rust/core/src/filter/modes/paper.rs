@@ -5,7 +5,7 @@
 use super::{Context, Rule};
 use crate::filter::safety::FilterStep;
 
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, serde::Serialize, serde::Deserialize)]
 pub struct Paper {
     /// The largest α_feasible that Algorithm 1 predicted for this step (−∞: none).
     next_fea: f64,
