@@ -393,3 +393,45 @@ def _steps_to_truncation_vector(env, action):
         assert not terminated[0]
         if truncated[0]:
             return k
+
+
+@pytest.mark.parametrize(
+    "action, shape",
+    [(0.5, r"\(\)"), (np.float32(0.5), r"\(\)"), (np.zeros((1, 1), np.float32), r"\(1, 1\)"), ([[0.5]], r"\(1, 1\)"), ([0.5, 0.1], r"\(2,\)"), ([], r"\(0,\)")],
+)
+def test_step_takes_what_the_box_holds_and_refuses_the_rest_unchanged(action, shape):
+    """Gymnasium's Box contract: an array-like of shape (1,) (a list is cast, as Box.contains
+    casts it); a 0-d scalar, shape (1, 1) or another length is refused with the shape named, and
+    the env continues as if the call had not happened."""
+    env = gym.make("SafeMerge-v0")
+    ref = gym.make("SafeMerge-v0")
+    env.reset(seed=4)
+    ref.reset(seed=4)
+    assert not env.action_space.contains(np.asarray(action, dtype=np.float32))
+    before = env.unwrapped.state()
+    with pytest.raises(ValueError, match=rf"wrong shape for `action`: got {shape}, expected \(1,\)"):
+        env.step(action)
+    after = env.unwrapped.state()
+    for key in before:
+        np.testing.assert_array_equal(before[key], after[key])
+    for a in ([0.5], (0.5,), np.array([0.5]), np.array([0.5], np.float32)):
+        assert env.action_space.contains(np.asarray(a, dtype=np.float32))
+        x, y = env.step(a), ref.step(np.array([0.5], np.float32))
+        np.testing.assert_array_equal(x[0], y[0])
+        assert x[1:4] == y[1:4] and x[4] == y[4]
+
+
+def test_accel_alpha_step_needs_shape_two():
+    env = gym.make("SafeMerge-v0", action="accel_alpha")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"got \(1,\), expected \(2,\)"):
+        env.step([0.5])
+    env.step([0.5, -0.5])
+
+
+def test_filter_config_is_a_property_everywhere():
+    env = gym.make("SafeMerge-v0", filter="paper", alpha=0.7)
+    assert env.unwrapped.filter_config == env.unwrapped._core.filter_config
+    assert env.unwrapped.filter_config["mode"] == "paper" and env.unwrapped.filter_config["alpha"] == 0.7
+    assert sm.BatchEnv(2, "default").filter_config["mode"] == "adaptive"
+    assert sm.SafetyFilter(mode="fixed").config["mode"] == "fixed"

@@ -141,3 +141,27 @@ def test_output_is_finite_and_within_effective_bounds(mode, others, ego_v, u_nom
     assert -5.0 <= res.lo <= res.u <= res.hi <= 3.0
     if mode == "adaptive" and math.isfinite(res.alpha_min):
         assert res.feasible and res.alpha == pytest.approx(max(alpha, res.alpha_min))
+
+
+def test_a_refused_call_leaves_the_rules_state():
+    """Mode "paper" carries a prediction from call to call: a bad call in between changes
+    nothing, the next call is the one an untouched copy makes."""
+    import copy
+
+    flt = sm.SafetyFilter(mode="paper", alpha=0.5)
+    args = ([0, 0], [20, 0], [1, 0], [[15, 0]], [[15, 0]], 2.0)
+    flt.filter(*args)
+    twin = copy.deepcopy(flt)
+    with pytest.raises(ValueError, match="others_vel"):
+        flt.filter([0, 0], [20, 0], [1, 0], [[15, 0]], [[15, 0], [1, 1]], 2.0)
+    with pytest.raises(ValueError, match="alpha_nominal"):
+        flt.filter(*args, alpha_nominal=-1.0)
+    a, b = flt.filter(*args), twin.filter(*args)
+    assert (a.u, a.alpha, a.alpha_min) == (b.u, b.alpha, b.alpha_min) and a.alpha > 0.5
+
+
+def test_config_is_a_property_with_the_constructors_arguments():
+    flt = sm.SafetyFilter(r_safe=6.0, mode="backup", backup_margin=0.25)
+    cfg = flt.config
+    assert isinstance(cfg, dict) and cfg["r_safe"] == 6.0 and cfg["mode"] == "backup" and cfg["backup_margin"] == 0.25
+    assert sm.SafetyFilter(**cfg).config == cfg

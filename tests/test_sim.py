@@ -1,5 +1,7 @@
 """The simulator: determinism, scenarios, records and bad input."""
 
+import re
+
 import numpy as np
 import pytest
 
@@ -38,7 +40,7 @@ def test_rollout_with_callable_policy_and_record_fields():
     assert len(seen) == 20
     assert tr["positions"].shape == (21, 2, 2)
     assert tr["distances"].shape == (21, 1)
-    assert np.isnan(tr["u"][0]) and np.all(np.isfinite(tr["u"][1:]))
+    assert tr["u"].shape == (20,) and np.all(np.isfinite(tr["u"]))
     rec = sim.step(0.0)
     for key in ("u", "alpha", "alpha_min", "feasible", "active", "alpha_dt_exceeds", "min_distance", "collision", "distances", "positions"):
         assert key in rec
@@ -93,3 +95,86 @@ def test_bad_step_input_leaves_state():
         sim.step(0.0, -1.0)
     assert sim.steps_done == 0
     np.testing.assert_array_equal(sim.reset(seed=0)["positions"], before)
+
+
+DECISIONS = ("u_nominal", "u", "alpha", "alpha_min", "active", "feasible", "alpha_dt_exceeds", "backup", "backup_accepted", "backup_min_distance")
+
+
+@pytest.mark.parametrize("mode", sm._core.FILTER_MODES)
+@pytest.mark.parametrize("steps", [0, 1, 37])
+def test_rollout_rows_decisions_t_states_t_plus_one_no_nan(mode, steps):
+    sim = sm.Simulator("default", filter=sm.SafetyFilter(mode=mode), seed=2)
+    tr = sim.rollout(0.5, steps)
+    m = sim.n_others
+    for key, col in tr.items():
+        rows = steps if key in DECISIONS else steps + 1
+        assert col.shape[0] == rows, key
+        if col.dtype.kind == "f":
+            assert not np.isnan(col).any(), key
+    assert set(DECISIONS) <= set(tr)
+    assert tr["positions"].shape == (steps + 1, m + 1, 2) and tr["h"].shape == (steps + 1, m)
+    assert tr["time"][0] == 0.0
+
+
+def test_rollout_row_k_is_the_decision_taken_in_state_k():
+    """Row k of the decision columns is what `step` returned for the step out of state k; row k
+    of the state columns is the state `reset`/`step` left."""
+    policy = lambda state: 2.0 * np.sin(state["ego_s"])  # noqa: E731, depends on the state
+    tr = sm.Simulator("default", filter=sm.SafetyFilter(mode="paper"), seed=5).rollout(policy, 30, alpha_nominal=0.4)
+    sim = sm.Simulator("default", filter=sm.SafetyFilter(mode="paper"), seed=5)
+    state = sim.reset(seed=5)
+    assert tr["ego_s"][0] == state["ego_s"]
+    for k in range(30):
+        rec = sim.step(policy(state), 0.4)
+        for key in DECISIONS:
+            assert tr[key][k] == rec[key], (k, key)
+        for key in ("time", "ego_s", "ego_v", "min_distance", "collision"):
+            assert tr[key][k + 1] == rec[key], (k, key)
+        np.testing.assert_array_equal(tr["positions"][k + 1], rec["positions"])
+        state = rec
+    assert tr["u"].mean() == pytest.approx(np.mean([tr["u"][k] for k in range(30)]))
+
+
+def test_study_traces_keep_a_row_per_state():
+    """`_core.trace` keeps the recorded layout the experiments index by step (documented)."""
+    tr = sm._core.trace("default", u_nominal=0.5, steps=10, stop_at_collision=False)
+    assert all(col.shape[0] == 11 for col in tr.values())
+    assert np.isnan(tr["u"][0]) and np.all(np.isfinite(tr["u"][1:]))
+    ref = sm.Simulator("default", seed=0).rollout(0.5, 10)
+    np.testing.assert_array_equal(tr["u"][1:], ref["u"])
+    np.testing.assert_array_equal(tr["ego_s"], ref["ego_s"])
+
+
+@pytest.mark.parametrize("value", [-1, 1.5, True, "3", 2**64])
+@pytest.mark.parametrize(
+    "call, name",
+    [
+        (lambda v: sm.Simulator("default").rollout(0.0, v), "steps"),
+        (lambda v: sm.Simulator("default", seed=v), "seed"),
+        (lambda v: sm.Simulator("default").reset(seed=v), "seed"),
+        (lambda v: sm.MergeEnv("default", seed=v), "seed"),
+        (lambda v: sm.MergeEnv("default").reset(seed=v), "seed"),
+        (lambda v: sm.BatchEnv(v, "default"), "num_envs"),
+        (lambda v: sm.BatchEnv(2, "default", seed=v), "seed"),
+        (lambda v: sm.BatchEnv(2, "default").reset(seed=v), "seed"),
+        (lambda v: sm.BatchEnv(2, "default").state_env(v), "index"),
+        (lambda v: sm._core.trace("default", steps=v), "steps"),
+        (lambda v: sm._core.trace("default", seed=v), "seed"),
+        (lambda v: sm._core.validity_study("default", v), "trials"),
+        (lambda v: sm._core.validity_study("default", 1, chunk=v), "chunk"),
+        (lambda v: sm._core.validity_trial_trace("validity", v), "index"),
+    ],
+)
+def test_unsigned_arguments_name_themselves_and_the_value(call, name, value):
+    with pytest.raises(ValueError, match=rf"invalid value for `{name}`: {re.escape(repr(value))} \(expected an int"):
+        call(value)
+
+
+def test_unsigned_arguments_take_numpy_ints_and_a_refused_steps_leaves_the_state():
+    sim = sm.Simulator("default", seed=np.uint8(4))
+    before = sim.reset(seed=4)
+    with pytest.raises(ValueError, match="steps"):
+        sim.rollout(0.0, -1)
+    assert sim.steps_done == 0
+    tr = sim.rollout(0.0, np.int64(3))
+    assert tr["u"].shape == (3,) and tr["ego_s"][0] == before["ego_s"]

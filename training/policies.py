@@ -42,7 +42,7 @@ class Scales:
     def of(cls, scenario: Union[str, dict] = "random") -> "Scales":
         """The scales of `scenario` (an embedded name, a TOML path or a dict), from the filter
         configuration an env of it runs with."""
-        f = sm.MergeEnv(scenario, *sm.core_configs(), 0).filter_config()
+        f = sm.MergeEnv(scenario, *sm.core_configs(), 0).filter_config
         road = sm.load_scenario(scenario)["road"]
         return cls(f["u_min"], f["u_max"], f["v_max"], f["r_safe"], np.deg2rad(road["ramp_angle_deg"]), road["vehicle_length"])
 

@@ -65,9 +65,15 @@ class FilterResult:
     alpha_active: npt.NDArray[np.float64]
 
 class SafetyFilter:
+    """The chance-constrained CBF safety filter. Copies (`copy.deepcopy`, `pickle`) keep the
+    rule's state (mode "paper": the α predicted for the next step; "backup": the committed
+    maneuver)."""
+
     mode: str
     chance: str
     infeasible: str
+    config: dict[str, Any]
+    """The configuration as a dict (a property, like `MergeEnv.filter_config`)."""
     def __init__(
         self,
         r_safe: float = 8.0,
@@ -114,9 +120,11 @@ class SafetyFilter:
         alpha_nominal: Optional[float] = None,
     ) -> FilterResult: ...
     def reset(self) -> None: ...
-    def config(self) -> dict[str, Any]: ...
 
 class Simulator:
+    """The ramp-merging simulator. Copies (`copy.deepcopy`, `pickle`) hold the whole state, the
+    RNG stream included, and continue bit for bit as the original."""
+
     dt: float
     steps_done: int
     n_others: int
@@ -135,31 +143,45 @@ class Simulator:
         stop_at_end: bool = False,
         stop_at_collision: bool = False,
     ) -> dict[str, npt.NDArray[Any]]:
-        """Up to `steps` steps (default: the scenario's), row 0 the start (its filter columns NaN,
-        `feasible` True, the flags False). Keys: the step record's fields as (rows,) arrays,
-        positions and velocities (rows, 1 + M, 2), others_s, others_v, distances and h (rows, M)."""
+        """T ≤ `steps` steps (default: the scenario's) as a dict of arrays. The states have T + 1
+        rows, row 0 the start and row k the state after step k: time, min_distance, collision,
+        violation, ego_s, ego_v (T + 1,); positions and velocities (T + 1, 1 + M, 2); others_s,
+        others_v, distances and h (T + 1, M). The decisions have T rows, row k the decision taken
+        in state k that led to state k + 1: u_nominal, u, alpha, alpha_min, active, feasible,
+        alpha_dt_exceeds, backup, backup_accepted, backup_min_distance (T,). No placeholder
+        rows: no column holds NaN for want of a decision."""
         ...
     def distances(self) -> npt.NDArray[np.float64]: ...
     def scenario_toml(self) -> str: ...
 
 class MergeEnv:
+    """One merging env (the core of `SafeMerge-v0`). Copies (`copy.deepcopy`, `pickle`) hold the
+    whole state, the RNG stream included, and continue bit for bit as the original."""
+
     obs_dim: int
     action_dim: int
     max_episode_steps: int
     dt: float
     alpha_range: tuple[float, float]
+    filter_config: dict[str, Any]
+    """The filter settings in force, as a dict (a property, like `SafetyFilter.config`)."""
     def __init__(self, scenario: Scenario, filter: Optional[dict] = None, env: Optional[dict] = None, seed: int = 0) -> None: ...
     def reset(self, seed: Optional[int] = None) -> npt.NDArray[np.float32]: ...
-    def step(self, action: ArrayLike) -> tuple[npt.NDArray[np.float32], float, bool, bool, dict[str, Any]]: ...
+    def step(self, action: ArrayLike) -> tuple[npt.NDArray[np.float32], float, bool, bool, dict[str, Any]]:
+        """`action`: an array-like of shape (action_dim,), as Gymnasium's `Box` holds it (a list
+        is cast; a 0-d scalar, shape (1, 1) or another length raises ValueError naming the
+        shape). A refused action leaves the env as it was."""
+        ...
     def render(self) -> npt.NDArray[np.uint8]: ...
     def state(self) -> dict[str, Any]: ...
-    def filter_config(self) -> dict[str, Any]: ...
 
 class BatchEnv:
     num_envs: int
     obs_dim: int
     action_dim: int
     max_episode_steps: int
+    filter_config: dict[str, Any]
+    """The filter settings in force (the same for every env), as a dict."""
     def __init__(
         self,
         num_envs: int,
@@ -175,7 +197,6 @@ class BatchEnv:
     ) -> npt.NDArray[np.float32]: ...
     def render_env(self, index: int) -> npt.NDArray[np.uint8]: ...
     def state_env(self, index: int) -> dict[str, Any]: ...
-    def filter_config(self) -> dict[str, Any]: ...
     def step(
         self, actions: ArrayLike
     ) -> tuple[
@@ -216,7 +237,7 @@ def validity_trial_trace(
     alpha_range: tuple[float, float] = (0.1, 1.0),
     u_nominal_range: Optional[tuple[float, float]] = None,
 ) -> dict[str, Any]:
-    """{"stats": dict, "trace": the rollout dict of `Simulator.rollout`}."""
+    """{"stats": dict, "trace": a recorded run as `trace` returns it}."""
     ...
 def trace(
     scenario: Scenario,
@@ -228,5 +249,7 @@ def trace(
     stop_at_collision: bool = True,
 ) -> dict[str, npt.NDArray[Any]]:
     """`Simulator(scenario, seed=seed).rollout(u_nominal, steps, alpha_nominal, stop_at_end,
-    stop_at_collision)`: the same dict."""
+    stop_at_collision)`, recorded for the experiments' step indexing: every column has a row per
+    state (T + 1); row k ≥ 1 of a decision column is the decision that led to state k, row 0
+    holds placeholders (ū and the filter's numbers NaN, `feasible` True, the flags False)."""
     ...

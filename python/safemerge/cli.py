@@ -20,7 +20,7 @@ def _demo(args) -> int:
         tr = sim.rollout(None, args.steps)
         print(
             f"{mode:<9} {np.min(tr['distances']):>12.2f} {str(bool(tr['collision'].any())):>9} "
-            f"{int(tr['active'].sum()):>12} {int((~tr['feasible']).sum()):>10} {np.nanmax(tr['alpha']):>9.2f} "
+            f"{int(tr['active'].sum()):>12} {int((~tr['feasible']).sum()):>10} {tr['alpha'].max():>9.2f} "
             f"{int(tr['alpha_dt_exceeds'].sum()):>10}"
         )
     return 0

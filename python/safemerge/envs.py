@@ -41,7 +41,10 @@ _DOC = """
     vehicle collide whatever the policy does. `filter="backup"` looks ahead and keeps a way out
     (the README's "Training and evaluation" section gives the measured rates and the command
     behind them; docs/design.md, "Look-ahead", the rule). Finite values outside [-1, 1] are
-    clipped; NaN or inf raise `ValueError` and leave the env unchanged.
+    clipped; NaN or inf raise `ValueError` and leave the env unchanged. An action is what the
+    `Box` holds: an array-like of shape `(1,)` (or `(2,)`), a list or tuple cast as `Box.contains`
+    casts it; a 0-d scalar, shape `(1, 1)` or another length raises `ValueError` naming the
+    shape, and leaves the env unchanged.
 
     ## Observation Space
 
@@ -197,7 +200,7 @@ class SafeMergeEnv(gym.Env):
         self._core = _core.MergeEnv(scenario, f, {**e, "time_limit": False}, 0)
         self.render_mode = render_mode
         # One frame per step, played at real time (dt is the scenario's).
-        self.metadata = {**type(self).metadata, "render_fps": round(1.0 / self._core.filter_config()["dt"])}
+        self.metadata = {**type(self).metadata, "render_fps": round(1.0 / self._core.filter_config["dt"])}
         self.action_space = spaces.Box(-1.0, 1.0, (self._core.action_dim,), np.float32)
         self.observation_space = spaces.Box(-1.0, 1.0, (self._core.obs_dim,), np.float32)
         self._needs_reset = True
@@ -206,7 +209,13 @@ class SafeMergeEnv(gym.Env):
 
     @property
     def filter_config(self) -> dict:
-        return self._core.filter_config()
+        """The filter settings in force, as a dict."""
+        return self._core.filter_config
+
+    def __getstate__(self) -> dict:
+        # Copies and pickles hold the whole state (the core's, RNG stream included, and
+        # np_random); a display window is not state: a copy opens its own when it renders.
+        return {**self.__dict__, "_window": None}
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
         super().reset(seed=seed)

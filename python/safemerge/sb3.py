@@ -54,7 +54,7 @@ class SafeMergeVecEnv(VecEnv):
 
     @property
     def filter_config(self) -> dict:
-        return self._core.filter_config()
+        return self._core.filter_config
 
     def reset(self):
         seed = self._seeds[0] if self._seeds and self._seeds[0] is not None else None

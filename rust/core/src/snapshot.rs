@@ -40,14 +40,14 @@ fn bad(message: impl std::fmt::Display) -> Error {
     }
 }
 
-/// The message of a decoding error: the core's own (a check that failed) as it is.
-fn message<E: std::fmt::Debug>(e: ciborium::de::Error<E>) -> String {
-    match e {
-        ciborium::de::Error::Semantic(_, m) => m,
+/// What is wrong with bytes that do not open as a saved state.
+fn not_a_state<E: std::fmt::Debug>(e: ciborium::de::Error<E>) -> Error {
+    bad(match e {
+        ciborium::de::Error::Semantic(_, m) => format!("not a saved state ({m})"),
         ciborium::de::Error::Syntax(at) => format!("not a saved state (bad byte at offset {at})"),
         ciborium::de::Error::Io(_) => "not a saved state (truncated)".into(),
         ciborium::de::Error::RecursionLimitExceeded => "not a saved state (nested too deep)".into(),
-    }
+    })
 }
 
 /// `value` saved as a state of `kind` (e.g. "MergeEnv").
@@ -68,7 +68,7 @@ pub fn save<T: Serialize>(kind: &str, value: &T) -> Result<Vec<u8>> {
 
 /// A value of `kind` restored from [`save`]'s bytes; every configuration is validated again.
 pub fn restore<T: DeserializeOwned>(kind: &str, bytes: &[u8]) -> Result<T> {
-    let opened: Opened = ciborium::from_reader(bytes).map_err(|e| bad(message(e)))?;
+    let opened: Opened = ciborium::from_reader(bytes).map_err(not_a_state)?;
     if opened.format != FORMAT {
         return Err(bad(format!(
             "not a saved state (format {:?})",

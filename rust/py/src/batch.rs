@@ -4,13 +4,18 @@ use numpy::{PyArray1, PyArray2, PyArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use crate::convert::{batch_actions, bools, columns_dict, names, seed_value, to_py};
+use crate::convert::{
+    batch_actions, bools, columns_dict, names, opt_unsigned, seed_value, to_py, unsigned,
+};
 use crate::env::{env_parts, render_array};
 use crate::error::py_err;
 use crate::sim::record_dict;
 use safemerge_core as smc;
 
-/// N envs stepped in one call into the core, in parallel, with the GIL released.
+/// N envs stepped in one call into the core, in parallel, with the GIL released (the core of
+/// the Gymnasium vector env and the SB3 VecEnv). Env i of a batch seeded with s is the single
+/// env `MergeEnv(..., seed=s + i)`. The arguments are `MergeEnv`'s, with `num_envs` and
+/// `autoreset` ("next_step", Gymnasium's default, or "same_step", SB3's).
 #[pyclass(module = "safemerge._core", name = "BatchEnv")]
 pub struct PyBatchEnv {
     inner: smc::BatchEnv,
@@ -19,17 +24,19 @@ pub struct PyBatchEnv {
 
 #[pymethods]
 impl PyBatchEnv {
-    /// `autoreset`: "next_step" (Gymnasium's default) or "same_step" (SB3).
     #[new]
-    #[pyo3(signature = (num_envs, scenario, filter=None, env=None, seed=0, autoreset="next_step"))]
+    #[pyo3(signature = (num_envs, scenario, filter=None, env=None, seed=None, autoreset="next_step"),
+           text_signature = "(num_envs, scenario, filter=None, env=None, seed=0, autoreset='next_step')")]
     fn new(
-        num_envs: usize,
+        num_envs: &Bound<'_, PyAny>,
         scenario: &Bound<'_, PyAny>,
         filter: Option<&Bound<'_, PyAny>>,
         env: Option<&Bound<'_, PyAny>>,
-        seed: u64,
+        seed: Option<&Bound<'_, PyAny>>,
         autoreset: &str,
     ) -> PyResult<Self> {
+        let num_envs: usize = unsigned("num_envs", num_envs)?;
+        let seed = opt_unsigned("seed", seed)?.unwrap_or(0);
         let mode = smc::Autoreset::parse(autoreset).map_err(py_err)?;
         let (scn, cfg) = env_parts(scenario, filter, env)?;
         let inner = smc::BatchEnv::new(num_envs, scn, cfg, seed, mode).map_err(py_err)?;
@@ -38,13 +45,14 @@ impl PyBatchEnv {
     }
 
     /// Resets all envs (env i with seed + i), or only those in `mask`. Returns obs (N, obs_dim).
-    #[pyo3(signature = (seed=None, mask=None))]
+    #[pyo3(signature = (seed=None, mask=None), text_signature = "($self, seed=None, mask=None)")]
     fn reset<'py>(
         &mut self,
         py: Python<'py>,
-        seed: Option<u64>,
+        seed: Option<&Bound<'py, PyAny>>,
         mask: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let seed = opt_unsigned("seed", seed)?;
         match mask {
             None => {
                 let (inner, obs) = (&mut self.inner, &mut self.buf.obs);
@@ -64,6 +72,7 @@ impl PyBatchEnv {
     /// Steps all envs. Returns (obs, reward, terminated, truncated, final_obs, reset_flag, info),
     /// info a dict of arrays; final_obs is None under "next_step" autoreset, where it is unused.
     #[allow(clippy::type_complexity)]
+    #[pyo3(signature = (actions), text_signature = "($self, actions)")]
     fn step<'py>(
         &mut self,
         py: Python<'py>,
@@ -101,21 +110,30 @@ impl PyBatchEnv {
     }
 
     /// A top-down RGB picture of env `index`, shape (H, W, 3), uint8.
+    #[pyo3(signature = (index), text_signature = "($self, index)")]
     fn render_env<'py>(
         &self,
         py: Python<'py>,
-        index: usize,
+        index: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, numpy::PyArray3<u8>>> {
+        let index: usize = unsigned("index", index)?;
         render_array(py, self.inner.env(index).map_err(py_err)?.sim())
     }
 
     /// Env `index`'s current state as a simulator record dict (as `MergeEnv.state`).
-    fn state_env<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyDict>> {
+    #[pyo3(signature = (index), text_signature = "($self, index)")]
+    fn state_env<'py>(
+        &self,
+        py: Python<'py>,
+        index: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let index: usize = unsigned("index", index)?;
         let sim = self.inner.env(index).map_err(py_err)?.sim();
         record_dict(py, sim, sim.last())
     }
 
     /// The filter settings in force (the same for every env), as a dict.
+    #[getter]
     fn filter_config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         to_py(
             py,
@@ -124,7 +142,7 @@ impl PyBatchEnv {
     }
 
     /// Resets env i with `seeds[i]` (None: its stream continues), only where `mask` is true.
-    #[pyo3(signature = (seeds, mask=None))]
+    #[pyo3(signature = (seeds, mask=None), text_signature = "($self, seeds, mask=None)")]
     fn reset_seeds<'py>(
         &mut self,
         py: Python<'py>,
@@ -146,18 +164,22 @@ impl PyBatchEnv {
         self.obs_array(py)
     }
 
+    /// The number N of envs.
     #[getter]
     fn num_envs(&self) -> usize {
         self.inner.len()
     }
+    /// The length of one env's observation.
     #[getter]
     fn obs_dim(&self) -> usize {
         self.inner.obs_dim()
     }
+    /// The length of one env's action.
     #[getter]
     fn action_dim(&self) -> usize {
         self.inner.action_dim()
     }
+    /// The scenario's `steps`: where each env truncates.
     #[getter]
     fn max_episode_steps(&self) -> PyResult<usize> {
         Ok(self.inner.env(0).map_err(py_err)?.max_episode_steps())

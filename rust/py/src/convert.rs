@@ -4,7 +4,7 @@
 use numpy::{AllowTypeChange, PyArray1, PyArrayLikeDyn, PyUntypedArrayMethods};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
-use pyo3::types::{PyBool, PyDict, PyString, PyTuple};
+use pyo3::types::{PyBool, PyBytes, PyDict, PyString, PyTuple};
 use serde::de::DeserializeOwned;
 
 use crate::error::py_err;
@@ -34,8 +34,23 @@ fn array(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<(Vec<f64>, Vec<usize>)>
     Ok((values, shape))
 }
 
+/// A shape as Python writes it: (), (3,), (1, 1).
+fn shape_text(shape: &[usize]) -> String {
+    match shape {
+        [n] => format!("({n},)"),
+        _ => format!(
+            "({})",
+            shape
+                .iter()
+                .map(|n| n.to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+    }
+}
+
 fn shape_err(name: &str, got: &[usize], expected: &str) -> PyErr {
-    py_err(Error::shape(name, format!("{got:?}"), expected))
+    py_err(Error::shape(name, shape_text(got), expected))
 }
 
 pub fn vec2(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<Vec2> {
@@ -46,14 +61,41 @@ pub fn vec2(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<Vec2> {
     Ok(Vec2::new(v[0], v[1]))
 }
 
-/// A seed: an int in [0, 2⁶⁴) (a bool is not a seed).
-pub fn seed_value(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<u64> {
-    let seed = if obj.is_instance_of::<PyBool>() {
+/// An unsigned int argument (a seed, a count, an index): any Python or numpy int in
+/// [0, 2⁶⁴), not a bool; anything else is a `ValueError` naming the argument and the value. Every
+/// unsigned argument of the bindings goes through here, so that `steps=-1` reads as what it is
+/// (rather than PyO3's nameless `OverflowError`).
+pub fn unsigned<T: TryFrom<u64>>(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<T> {
+    let value = if obj.is_instance_of::<PyBool>() {
         None
     } else {
-        obj.extract::<u64>().ok()
+        obj.extract::<u64>().ok().and_then(|v| T::try_from(v).ok())
     };
-    seed.ok_or_else(|| py_err(Error::param(name, repr(obj), "an int in [0, 2**64)")))
+    value.ok_or_else(|| py_err(Error::param(name, repr(obj), "an int in [0, 2**64)")))
+}
+
+/// [`unsigned`] for an optional argument (None stays None).
+pub fn opt_unsigned<T: TryFrom<u64>>(
+    name: &str,
+    obj: Option<&Bound<'_, PyAny>>,
+) -> PyResult<Option<T>> {
+    obj.map(|o| unsigned(name, o)).transpose()
+}
+
+/// A seed ([`unsigned`]).
+pub fn seed_value(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<u64> {
+    unsigned(name, obj)
+}
+
+/// One env's action under Gymnasium's `Box` contract: an array-like of shape (d,) exactly (a
+/// list or tuple is cast, as `Box.contains` casts it; a 0-d scalar and shape (1, 1) are not of
+/// the space and are refused, the shape named). Finiteness is the core's check.
+pub fn action(name: &str, obj: &Bound<'_, PyAny>, d: usize) -> PyResult<Vec<f64>> {
+    let (values, shape) = numbers(name, obj)?;
+    if shape != [d] {
+        return Err(shape_err(name, &shape, &format!("({d},)")));
+    }
+    Ok(values)
 }
 
 /// The actions of a batch of `n` envs, each of dimension `d`: shape (n, d), or (n,) when d = 1.
@@ -69,11 +111,6 @@ pub fn batch_actions(name: &str, obj: &Bound<'_, PyAny>, n: usize, d: usize) -> 
         return Err(shape_err(name, &shape, &expected));
     }
     Ok(values)
-}
-
-/// A flat vector of any length (actions; finiteness is the core's check).
-pub fn flat(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
-    Ok(numbers(name, obj)?.0)
 }
 
 /// A sequence of bools (a mask).
@@ -189,6 +226,15 @@ pub fn columns_dict<'py, T: Fields + Default>(
     py: Python<'py>,
     rows: &[T],
 ) -> PyResult<Bound<'py, PyDict>> {
+    columns_dict_skipping(py, rows, |_| false)
+}
+
+/// [`columns_dict`], where the fields for which `skip_first(name)` holds leave out row 0.
+pub fn columns_dict_skipping<'py, T: Fields + Default>(
+    py: Python<'py>,
+    rows: &[T],
+    skip_first: impl Fn(&str) -> bool,
+) -> PyResult<Bound<'py, PyDict>> {
     let mut fields = Vec::new();
     T::default().visit(&mut |name, v| fields.push((name, v)));
     let k = fields.len().max(1);
@@ -205,7 +251,8 @@ pub fn columns_dict<'py, T: Fields + Default>(
     }
     let d = PyDict::new(py);
     for (j, (name, kind)) in fields.into_iter().enumerate() {
-        let col = bits.iter().skip(j).step_by(k).copied();
+        let first = usize::from(skip_first(name) && !rows.is_empty());
+        let col = bits.iter().skip(j).step_by(k).skip(first).copied();
         match kind {
             Value::F64(_) => d.set_item(
                 name,
@@ -221,6 +268,32 @@ pub fn columns_dict<'py, T: Fields + Default>(
         }
     }
     Ok(d)
+}
+
+/// `__reduce__` of a class whose state the core saves: `(cls._from_state, (state bytes,))`, so
+/// that `pickle` stores the whole state ([`smc::snapshot`]) and `_from_state` restores it.
+pub fn reduce<'py, T: serde::Serialize>(
+    obj: &Bound<'py, PyAny>,
+    kind: &str,
+    value: &T,
+) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyBytes>,))> {
+    let bytes = smc::snapshot::save(kind, value).map_err(py_err)?;
+    Ok((
+        obj.get_type().getattr("_from_state")?,
+        (PyBytes::new(obj.py(), &bytes),),
+    ))
+}
+
+/// A value saved by [`reduce`]: a damaged or foreign state is a `ValueError` naming `state`.
+pub fn restore<T: DeserializeOwned>(kind: &str, state: &Bound<'_, PyAny>) -> PyResult<T> {
+    let bytes = state.downcast::<PyBytes>().map_err(|_| {
+        py_err(Error::param(
+            "state",
+            repr(state),
+            format!("the bytes of a saved {kind}"),
+        ))
+    })?;
+    smc::snapshot::restore(kind, bytes.as_bytes()).map_err(py_err)
 }
 
 /// A tuple of names (a module constant).

@@ -3,9 +3,11 @@
 
 use numpy::{PyArray1, PyArrayMethods};
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyTuple};
+use pyo3::types::{PyBytes, PyDict, PyTuple, PyType};
 
-use crate::convert::{fields_dict, flat, from_py, names, scenario_from_py, to_py};
+use crate::convert::{
+    fields_dict, from_py, names, opt_unsigned, reduce, restore, scenario_from_py, to_py,
+};
 use crate::error::py_err;
 use crate::sim::record_dict;
 use safemerge_core as smc;
@@ -49,7 +51,16 @@ type EnvStep<'py> = (
     Bound<'py, PyDict>,
 );
 
-/// One merging env (the core of the Gymnasium `Env`).
+/// One merging env, the core of the Gymnasium env `SafeMerge-v0` (which adds the spaces,
+/// seeding and rendering): the action is the nominal acceleration ū (and, with
+/// `action="accel_alpha"`, ᾱ), the built-in safety filter makes it safe.
+///
+/// `scenario`: an embedded name, a path to a TOML file, or a dict. `filter`: a dict of filter
+/// overrides (mode, alpha, eta, r_safe, chance, ...) layered over the scenario's; `env`: a dict
+/// of EnvConfig fields (action, alpha_range, k_nearest, reward, time_limit);
+/// `configs_from_keywords` makes both from `gymnasium.make` keywords. Copies (`copy.deepcopy`,
+/// `pickle`) hold the whole state, the RNG stream included, and continue bit for bit as the
+/// original.
 #[pyclass(module = "safemerge._core", name = "MergeEnv")]
 pub struct PyMergeEnv {
     inner: smc::MergeEnv,
@@ -58,33 +69,40 @@ pub struct PyMergeEnv {
 
 #[pymethods]
 impl PyMergeEnv {
-    /// `filter`: dict of filter overrides (mode, alpha, eta, r_safe, chance, …) layered over the
-    /// scenario's; `env`: dict of EnvConfig fields (action, alpha_range, k_nearest, reward,
-    /// time_limit). `configs_from_keywords` makes both from `gymnasium.make` keywords.
     #[new]
-    #[pyo3(signature = (scenario, filter=None, env=None, seed=0))]
+    #[pyo3(signature = (scenario, filter=None, env=None, seed=None), text_signature = "(scenario, filter=None, env=None, seed=0)")]
     fn new(
         scenario: &Bound<'_, PyAny>,
         filter: Option<&Bound<'_, PyAny>>,
         env: Option<&Bound<'_, PyAny>>,
-        seed: u64,
+        seed: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
+        let seed = opt_unsigned("seed", seed)?.unwrap_or(0);
         let (scn, cfg) = env_parts(scenario, filter, env)?;
         let inner = smc::MergeEnv::new(scn, cfg, seed).map_err(py_err)?;
         let obs = vec![0.0; inner.obs_dim()];
         Ok(PyMergeEnv { inner, obs })
     }
 
-    #[pyo3(signature = (seed=None))]
-    fn reset<'py>(&mut self, py: Python<'py>, seed: Option<u64>) -> Bound<'py, PyArray1<f32>> {
-        self.inner.reset(seed, &mut self.obs);
-        PyArray1::from_slice(py, &self.obs)
+    /// Starts an episode and returns the first observation, shape (obs_dim,), float32. With a
+    /// seed the RNG stream is re-seeded; without, it continues.
+    #[pyo3(signature = (seed=None), text_signature = "($self, seed=None)")]
+    fn reset<'py>(
+        &mut self,
+        py: Python<'py>,
+        seed: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        self.inner.reset(opt_unsigned("seed", seed)?, &mut self.obs);
+        Ok(PyArray1::from_slice(py, &self.obs))
     }
 
-    /// Returns (obs, reward, terminated, truncated, info). A non-finite action raises and leaves
-    /// the env as it was.
+    /// One step; returns (obs, reward, terminated, truncated, info). `action`: an array-like of
+    /// shape (action_dim,) in [-1, 1] (finite values outside are clipped), as Gymnasium's `Box`
+    /// space holds it: a list is cast, a 0-d scalar or shape (1, 1) is refused. A bad action
+    /// raises ValueError naming its shape or value and leaves the env as it was.
+    #[pyo3(signature = (action), text_signature = "($self, action)")]
     fn step<'py>(&mut self, py: Python<'py>, action: &Bound<'py, PyAny>) -> PyResult<EnvStep<'py>> {
-        let a = flat("action", action)?;
+        let a = crate::convert::action("action", action, self.inner.action_dim())?;
         let tr = self.inner.step(&a, &mut self.obs).map_err(py_err)?;
         Ok((
             PyArray1::from_slice(py, &self.obs),
@@ -105,30 +123,63 @@ impl PyMergeEnv {
         record_dict(py, self.inner.sim(), self.inner.sim().last())
     }
 
+    /// The length of an observation.
     #[getter]
     fn obs_dim(&self) -> usize {
         self.inner.obs_dim()
     }
+    /// The length of an action: 1 (`action="accel"`) or 2 (`"accel_alpha"`).
     #[getter]
     fn action_dim(&self) -> usize {
         self.inner.action_dim()
     }
+    /// The scenario's `steps`: the episode length Gymnasium's TimeLimit is given.
     #[getter]
     fn max_episode_steps(&self) -> usize {
         self.inner.max_episode_steps()
     }
+    /// The time step Δt (s).
     #[getter]
     fn dt(&self) -> f64 {
         self.inner.sim().dt()
     }
+    /// The range (lo, hi) of ᾱ that `action="accel_alpha"` maps its second component onto.
     #[getter]
     fn alpha_range(&self) -> (f64, f64) {
         let r = self.inner.config().alpha_range;
         (r[0], r[1])
     }
-    /// The filter settings in force, as a dict.
+    /// The filter settings in force, as a dict (a property, like `SafetyFilter.config`).
+    #[getter]
     fn filter_config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         to_py(py, self.inner.sim().filter().config())
+    }
+
+    /// An independent copy with the whole state (the RNG stream included).
+    fn __copy__(&self) -> Self {
+        PyMergeEnv {
+            inner: self.inner.clone(),
+            obs: self.obs.clone(),
+        }
+    }
+    /// An independent copy with the whole state (the RNG stream included).
+    #[pyo3(signature = (memo), text_signature = "($self, memo)")]
+    fn __deepcopy__(&self, memo: &Bound<'_, PyAny>) -> Self {
+        let _ = memo;
+        self.__copy__()
+    }
+    /// Pickles the whole state (the RNG stream included).
+    fn __reduce__<'py>(
+        slf: &Bound<'py, Self>,
+    ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyBytes>,))> {
+        reduce(slf.as_any(), "MergeEnv", &slf.borrow().inner)
+    }
+    /// An env from the state `pickle` saved (`__reduce__`); a damaged state raises ValueError.
+    #[classmethod]
+    fn _from_state(_cls: &Bound<'_, PyType>, state: &Bound<'_, PyAny>) -> PyResult<Self> {
+        let inner: smc::MergeEnv = restore("MergeEnv", state)?;
+        let obs = vec![0.0; inner.obs_dim()];
+        Ok(PyMergeEnv { inner, obs })
     }
 }
 

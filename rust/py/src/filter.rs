@@ -3,41 +3,57 @@
 use numpy::PyArray1;
 use pyo3::exceptions::PyAttributeError;
 use pyo3::prelude::*;
+use pyo3::types::{PyBytes, PyType};
 
-use crate::convert::{mat2, mats2, names, rows2, to_py, value, vec2};
+use crate::convert::{mat2, mats2, names, reduce, restore, rows2, to_py, value, vec2};
 use crate::error::py_err;
 use safemerge_core as smc;
 use smc::filter::{check_alpha_nominal, unit_direction, Step};
 use smc::{Agent, Mat2, Value, Vec2};
 
+/// One filter call's result: the applied action, the α used, the decision's flags, and the
+/// per-vehicle terms of the constraints A_m·a ≤ α·h_m − T_m (arrays of shape (M,), in the order
+/// of `others_pos`). Fields a filter rule adds to its decision are attributes too: `backup`,
+/// `backup_accepted`, `backup_min_distance` (mode "backup"; see the README).
 #[pyclass(module = "safemerge._core", name = "FilterResult", frozen)]
 pub struct FilterResult {
     /// The applied acceleration (float; a (2,) array for the planar form).
     #[pyo3(get)]
     u: PyObject,
+    /// The α used at this call.
     #[pyo3(get)]
     alpha: f64,
+    /// The exact smallest feasible α at this state (inf when none exists).
     #[pyo3(get)]
     alpha_min: f64,
+    /// The constraint set at `alpha` was non-empty (in "adaptive" mode also: alpha_min < inf).
     #[pyo3(get)]
     feasible: bool,
+    /// `u` differs from ū clipped to the bounds.
     #[pyo3(get)]
     active: bool,
+    /// α·Δt > 1: the continuous-time condition no longer implies discrete-time safety.
     #[pyo3(get)]
     alpha_dt_exceeds: bool,
-    /// Bounds on the acceleration (1-D: the effective bounds; planar: U_min/U_max).
+    /// Lower bound on the acceleration (1-D: the effective bound; planar: U_min).
     #[pyo3(get)]
     lo: f64,
+    /// Upper bound on the acceleration (1-D: the effective bound; planar: U_max).
     #[pyo3(get)]
     hi: f64,
+    /// A_m per vehicle (planar: the x components of A_em).
     #[pyo3(get)]
     a: Py<PyArray1<f64>>,
+    /// b_m = α·h_m − T_m per vehicle, at the α used.
     #[pyo3(get)]
     b: Py<PyArray1<f64>>,
+    /// The barrier h_m = ‖Δx‖² − R_safe² per vehicle.
     #[pyo3(get)]
     h: Py<PyArray1<f64>>,
+    /// Per vehicle: the paper's α_feasible, this vehicle alone against the bounds (NaN if h ≤ 0).
     #[pyo3(get)]
     alpha_feasible: Py<PyArray1<f64>>,
+    /// Per vehicle: the paper's α_active, this vehicle alone against the bounds (NaN if h ≤ 0).
     #[pyo3(get)]
     alpha_active: Py<PyArray1<f64>>,
     /// Every field of the decision by its record name (those a rule adds included).
@@ -101,14 +117,24 @@ impl FilterResult {
     }
 }
 
+/// The chance-constrained CBF safety filter (Lyu, Luo, Dolan): minimally modifies a nominal
+/// acceleration ū so that Pr(ḣ + α·h ≥ 0) ≥ `eta` for every other vehicle, with
+/// h = ‖p_e − p_m‖² − `r_safe`², within [`u_min`, `u_max`] and the speed limits
+/// [`v_min`, `v_max`] over a step of `dt`. `mode`: one of FILTER_MODES ("adaptive": the exact
+/// smallest feasible α over all vehicles, α = max(ᾱ, α*)); `alpha`: the nominal ᾱ; `chance`:
+/// one of CHANCE_MODES; `infeasible`: one of INFEASIBLE_MODES, what is applied when no α works;
+/// `backup_horizon` (s) and `backup_margin` (m): the look-ahead of mode "backup". Bad values
+/// raise ValueError naming the parameter. Copies (`copy.deepcopy`, `pickle`) keep the rule's
+/// state (mode "paper": the α predicted for the next step; "backup": the committed maneuver).
 #[pyclass(module = "safemerge._core", name = "SafetyFilter")]
 pub struct PySafetyFilter {
     pub inner: smc::SafetyFilter,
 }
 
-/// The filter's inputs with their optional noise and accelerations, as the core's agents.
+/// A call's inputs: the agents (with their optional noise and accelerations) and the checked ᾱ;
+/// the one extraction of `filter` and `filter_planar`.
 #[allow(clippy::too_many_arguments)]
-fn agents(
+fn inputs(
     ego_pos: &Bound<'_, PyAny>,
     ego_vel: &Bound<'_, PyAny>,
     others_pos: &Bound<'_, PyAny>,
@@ -118,6 +144,7 @@ fn agents(
     others_noise_mean: Option<&Bound<'_, PyAny>>,
     others_noise_cov: Option<&Bound<'_, PyAny>>,
     others_acc: Option<&Bound<'_, PyAny>>,
+    alpha_nominal: Option<f64>,
 ) -> PyResult<(Agent, Vec<Agent>)> {
     let mut ego = Agent::new(vec2("ego_pos", ego_pos)?, vec2("ego_vel", ego_vel)?);
     if let Some(x) = ego_noise_mean {
@@ -138,6 +165,7 @@ fn agents(
     let acc = others_acc
         .map(|x| rows2("others_acc", x, Some(m)))
         .transpose()?;
+    check_alpha_nominal(alpha_nominal).map_err(py_err)?;
     let others = (0..m)
         .map(|i| Agent {
             pos: pos[i],
@@ -153,7 +181,8 @@ fn agents(
 #[pymethods]
 impl PySafetyFilter {
     #[new]
-    #[pyo3(signature = (r_safe=8.0, eta=0.99, dt=0.1, u_min=-5.0, u_max=3.0, alpha=1.0, mode="adaptive", chance="exact", v_min=0.0, v_max=40.0, infeasible="least_violation", backup_horizon=12.0, backup_margin=0.5))]
+    #[pyo3(signature = (r_safe=8.0, eta=0.99, dt=0.1, u_min=-5.0, u_max=3.0, alpha=1.0, mode="adaptive", chance="exact", v_min=0.0, v_max=40.0, infeasible="least_violation", backup_horizon=12.0, backup_margin=0.5),
+           text_signature = "(r_safe=8.0, eta=0.99, dt=0.1, u_min=-5.0, u_max=3.0, alpha=1.0, mode='adaptive', chance='exact', v_min=0.0, v_max=40.0, infeasible='least_violation', backup_horizon=12.0, backup_margin=0.5)")]
     #[allow(clippy::too_many_arguments)]
     fn new(
         r_safe: f64,
@@ -190,8 +219,16 @@ impl PySafetyFilter {
         })
     }
 
-    /// The 1-D filter (u_e = a·t_e). See the package docs for shapes.
-    #[pyo3(signature = (ego_pos, ego_vel, ego_dir, others_pos, others_vel, u_nominal, ego_noise_mean=None, ego_noise_cov=None, others_noise_mean=None, others_noise_cov=None, others_acc=None, alpha_nominal=None))]
+    /// The 1-D filter (the ego accelerates along its unit direction `ego_dir`: u_e = a·t_e).
+    /// `ego_pos`, `ego_vel`, `ego_dir`: (2,); `others_pos`, `others_vel`: (M, 2) (an empty
+    /// list: M = 0); `u_nominal`: ū. Optional: the velocity noise, its mean `ego_noise_mean`
+    /// (2,) and `others_noise_mean` (M, 2) and covariance `ego_noise_cov` (2, 2) and
+    /// `others_noise_cov` (M, 2, 2) (default zero), the others' known accelerations `others_acc`
+    /// (M, 2) (default zero, as in the paper), and ᾱ for this call (`alpha_nominal`, default
+    /// the configured `alpha`). Returns a FilterResult; bad input raises ValueError naming the
+    /// argument and leaves the filter's state unchanged.
+    #[pyo3(signature = (ego_pos, ego_vel, ego_dir, others_pos, others_vel, u_nominal, ego_noise_mean=None, ego_noise_cov=None, others_noise_mean=None, others_noise_cov=None, others_acc=None, alpha_nominal=None),
+           text_signature = "($self, ego_pos, ego_vel, ego_dir, others_pos, others_vel, u_nominal, ego_noise_mean=None, ego_noise_cov=None, others_noise_mean=None, others_noise_cov=None, others_acc=None, alpha_nominal=None)")]
     #[allow(clippy::too_many_arguments)]
     fn filter(
         &mut self,
@@ -209,7 +246,7 @@ impl PySafetyFilter {
         others_acc: Option<&Bound<'_, PyAny>>,
         alpha_nominal: Option<f64>,
     ) -> PyResult<FilterResult> {
-        let (ego, others) = agents(
+        let (ego, others) = inputs(
             ego_pos,
             ego_vel,
             others_pos,
@@ -219,10 +256,10 @@ impl PySafetyFilter {
             others_noise_mean,
             others_noise_cov,
             others_acc,
+            alpha_nominal,
         )?;
         let dir = unit_direction("ego_dir", vec2("ego_dir", ego_dir)?).map_err(py_err)?;
         smc::error::check_finite("u_nominal", u_nominal).map_err(py_err)?;
-        check_alpha_nominal(alpha_nominal).map_err(py_err)?;
         let step = self.inner.filter(&smc::FilterInput {
             ego: &ego,
             dir,
@@ -235,9 +272,11 @@ impl PySafetyFilter {
         Ok(FilterResult::new(py, u, &step, &self.inner))
     }
 
-    /// The planar form (u ∈ R², per-axis bounds), Clarabel QP and bisection for α*.
-    /// `a` holds the x components of A_em; `lo`/`hi` are U_min/U_max.
-    #[pyo3(signature = (ego_pos, ego_vel, others_pos, others_vel, u_nominal, ego_noise_mean=None, ego_noise_cov=None, others_noise_mean=None, others_noise_cov=None, others_acc=None, alpha_nominal=None))]
+    /// The planar form: u ∈ R² within the per-axis box [u_min, u_max]², a QP (Clarabel) with
+    /// bisection for α*. The arguments are `filter`'s without `ego_dir`, `u_nominal` of shape
+    /// (2,). In the result, `a` holds the x components of A_em and `lo`/`hi` are u_min/u_max.
+    #[pyo3(signature = (ego_pos, ego_vel, others_pos, others_vel, u_nominal, ego_noise_mean=None, ego_noise_cov=None, others_noise_mean=None, others_noise_cov=None, others_acc=None, alpha_nominal=None),
+           text_signature = "($self, ego_pos, ego_vel, others_pos, others_vel, u_nominal, ego_noise_mean=None, ego_noise_cov=None, others_noise_mean=None, others_noise_cov=None, others_acc=None, alpha_nominal=None)")]
     #[allow(clippy::too_many_arguments)]
     fn filter_planar(
         &mut self,
@@ -254,7 +293,7 @@ impl PySafetyFilter {
         others_acc: Option<&Bound<'_, PyAny>>,
         alpha_nominal: Option<f64>,
     ) -> PyResult<FilterResult> {
-        let (ego, others) = agents(
+        let (ego, others) = inputs(
             ego_pos,
             ego_vel,
             others_pos,
@@ -264,9 +303,9 @@ impl PySafetyFilter {
             others_noise_mean,
             others_noise_cov,
             others_acc,
+            alpha_nominal,
         )?;
         let u_nom = vec2("u_nominal", u_nominal)?;
-        check_alpha_nominal(alpha_nominal).map_err(py_err)?;
         let step = self
             .inner
             .filter_planar(&ego, &others, u_nom, alpha_nominal)
@@ -277,24 +316,29 @@ impl PySafetyFilter {
         Ok(FilterResult::new(py, u, &step, &self.inner))
     }
 
-    /// Forgets the rule's state (`paper` mode: the α predicted for the next step).
+    /// Forgets the rule's state (mode "paper": the α predicted for the next step; "backup": the
+    /// committed maneuver).
     fn reset(&mut self) {
         self.inner.reset();
     }
 
-    /// The configuration as a dict.
+    /// The configuration as a dict (the constructor's arguments).
+    #[getter]
     fn config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         to_py(py, self.inner.config())
     }
 
+    /// The filter mode (one of FILTER_MODES).
     #[getter]
     fn mode(&self) -> &'static str {
         self.inner.config().mode.name()
     }
+    /// The chance-constraint form (one of CHANCE_MODES).
     #[getter]
     fn chance(&self) -> &'static str {
         self.inner.config().chance.name()
     }
+    /// What is applied when no α works (one of INFEASIBLE_MODES).
     #[getter]
     fn infeasible(&self) -> &'static str {
         self.inner.config().infeasible.name()
@@ -306,6 +350,32 @@ impl PySafetyFilter {
             "SafetyFilter(r_safe={}, eta={}, dt={}, u_min={}, u_max={}, alpha={}, mode={:?}, chance={:?}, v_min={}, v_max={}, infeasible={:?})",
             c.r_safe, c.eta, c.dt, c.u_min, c.u_max, c.alpha, c.mode.name(), c.chance.name(), c.v_min, c.v_max, c.infeasible.name()
         )
+    }
+
+    /// An independent copy, the rule's state included.
+    fn __copy__(&self) -> Self {
+        PySafetyFilter {
+            inner: self.inner.clone(),
+        }
+    }
+    /// An independent copy, the rule's state included.
+    #[pyo3(signature = (memo), text_signature = "($self, memo)")]
+    fn __deepcopy__(&self, memo: &Bound<'_, PyAny>) -> Self {
+        let _ = memo;
+        self.__copy__()
+    }
+    /// Pickles the configuration and the rule's state.
+    fn __reduce__<'py>(
+        slf: &Bound<'py, Self>,
+    ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyBytes>,))> {
+        reduce(slf.as_any(), "SafetyFilter", &slf.borrow().inner)
+    }
+    /// A filter from the state `pickle` saved (`__reduce__`); a damaged state raises ValueError.
+    #[classmethod]
+    fn _from_state(_cls: &Bound<'_, PyType>, state: &Bound<'_, PyAny>) -> PyResult<Self> {
+        Ok(PySafetyFilter {
+            inner: restore("SafetyFilter", state)?,
+        })
     }
 }
 

@@ -2,14 +2,24 @@
 
 use numpy::{PyArray1, PyArrayMethods};
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyString};
+use pyo3::types::{PyBytes, PyDict, PyString};
 
-use crate::convert::{columns_dict, fields_dict, repr, scenario_from_py, to_py};
+use crate::convert::{
+    columns_dict_skipping, fields_dict, opt_unsigned, reduce, repr, restore, scenario_from_py,
+    to_py,
+};
 use crate::error::{py_err, CallbackErr};
 use crate::filter::PySafetyFilter;
 use safemerge_core as smc;
 use smc::{Error, Rollout, RolloutConfig, Simulator, StepRecord};
 
+/// The ramp-merging simulator: the ego driven through the safety filter, human drivers around
+/// it, every velocity with Gaussian noise.
+///
+/// `scenario`: an embedded name (`scenario_names()`), a path to a TOML file, or a dict; None is
+/// "default". `filter` (a SafetyFilter) replaces the scenario's filter settings. `seed` seeds the
+/// simulator's RNG stream. Copies (`copy.deepcopy`, `pickle`) hold the whole state, the stream
+/// included, and continue bit for bit as the original.
 #[pyclass(module = "safemerge._core", name = "Simulator")]
 pub struct PySimulator {
     inner: Simulator,
@@ -39,10 +49,26 @@ pub fn record_dict<'py>(
     Ok(d)
 }
 
-/// A rollout as a dict of arrays: the step records' fields as (rows,) columns, `positions` and
-/// `velocities` (rows, 1 + M, 2), `others_s`, `others_v`, `distances` and `h` (rows, M).
-pub fn rollout_dict<'py>(py: Python<'py>, tr: &Rollout) -> PyResult<Bound<'py, PyDict>> {
-    let d = columns_dict(py, &tr.records)?;
+/// How a rollout's decision columns (ū and the filter's fields) line up with its states.
+#[derive(Clone, Copy, PartialEq)]
+pub enum Rows {
+    /// T rows, row k the decision taken in state k (`Simulator.rollout`).
+    Decisions,
+    /// T + 1 rows like the states, row 0 placeholders (the experiments' recorded traces).
+    States,
+}
+
+/// A rollout of T steps as a dict of arrays: the step records' state fields as (T + 1,)
+/// columns, their decision fields as `rows` says, `positions` and `velocities`
+/// (T + 1, 1 + M, 2), `others_s`, `others_v`, `distances` and `h` (T + 1, M).
+pub fn rollout_dict<'py>(
+    py: Python<'py>,
+    tr: &Rollout,
+    rows: Rows,
+) -> PyResult<Bound<'py, PyDict>> {
+    let d = columns_dict_skipping(py, &tr.records, |name| {
+        rows == Rows::Decisions && StepRecord::is_decision_field(name)
+    })?;
     let (n, m) = (tr.len(), tr.n_others);
     for (k, v) in [("positions", &tr.positions), ("velocities", &tr.velocities)] {
         d.set_item(k, PyArray1::from_slice(py, v).reshape([n, m + 1, 2])?)?;
@@ -60,16 +86,15 @@ pub fn rollout_dict<'py>(py: Python<'py>, tr: &Rollout) -> PyResult<Bound<'py, P
 
 #[pymethods]
 impl PySimulator {
-    /// `scenario`: an embedded name, a path to a TOML file, or a dict; `filter` (a SafetyFilter)
-    /// replaces the scenario's filter settings.
     #[new]
-    #[pyo3(signature = (scenario=None, filter=None, seed=0))]
+    #[pyo3(signature = (scenario=None, filter=None, seed=None), text_signature = "(scenario=None, filter=None, seed=0)")]
     fn new(
         py: Python<'_>,
         scenario: Option<&Bound<'_, PyAny>>,
         filter: Option<PyRef<'_, PySafetyFilter>>,
-        seed: u64,
+        seed: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
+        let seed = opt_unsigned("seed", seed)?.unwrap_or(0);
         let mut scn = match scenario {
             Some(s) => scenario_from_py(s)?,
             None => scenario_from_py(PyString::new(py, "default").as_any())?,
@@ -82,15 +107,23 @@ impl PySimulator {
         })
     }
 
-    /// Starts an episode; returns the state as a dict.
-    #[pyo3(signature = (seed=None))]
-    fn reset<'py>(&mut self, py: Python<'py>, seed: Option<u64>) -> PyResult<Bound<'py, PyDict>> {
-        self.inner.reset(seed);
+    /// Starts an episode and returns its state as a dict (the fields of `step`'s record). With a
+    /// seed the RNG stream is re-seeded; without, it continues.
+    #[pyo3(signature = (seed=None), text_signature = "($self, seed=None)")]
+    fn reset<'py>(
+        &mut self,
+        py: Python<'py>,
+        seed: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        self.inner.reset(opt_unsigned("seed", seed)?);
         record_dict(py, &self.inner, self.inner.last())
     }
 
-    /// One step with nominal acceleration ū (and optionally ᾱ); returns the step record.
-    #[pyo3(signature = (u_nominal, alpha_nominal=None))]
+    /// One step with nominal acceleration ū (and optionally ᾱ for this step). Returns the
+    /// record: time, u_nominal, the filter's decision (u, alpha, alpha_min, active, feasible,
+    /// alpha_dt_exceeds, backup, ...), min_distance, collision, violation, ego_s, ego_v, and the
+    /// state it left: distances (M,), positions and velocities (1 + M, 2), the ego first.
+    #[pyo3(signature = (u_nominal, alpha_nominal=None), text_signature = "($self, u_nominal, alpha_nominal=None)")]
     fn step<'py>(
         &mut self,
         py: Python<'py>,
@@ -101,22 +134,30 @@ impl PySimulator {
         record_dict(py, &self.inner, &rec)
     }
 
-    /// Runs up to `steps` steps (default: the scenario's). `policy`: a number (constant ū),
-    /// None (the scenario's `ego.u_nominal`), or a callable taking the state dict and returning
-    /// ū; `alpha_nominal` for every step; stops after the episode's end or a collision when asked.
-    /// Returns a dict of arrays, row 0 the start.
-    #[pyo3(signature = (policy=None, steps=None, alpha_nominal=None, stop_at_end=false, stop_at_collision=false))]
+    /// Runs T ≤ `steps` steps (default: the scenario's) and returns them as a dict of numpy
+    /// arrays. `policy`: a number (constant ū), None (the scenario's `ego.u_nominal`), or a
+    /// callable taking the state dict and returning ū; `alpha_nominal` for every step; it stops
+    /// after the episode's end (`stop_at_end`) or a collision (`stop_at_collision`) when asked.
+    ///
+    /// Rows: the states have T + 1 rows, row 0 the start and row k the state after step k
+    /// (time, min_distance, collision, violation, ego_s, ego_v; positions, velocities
+    /// (T + 1, 1 + M, 2); others_s, others_v, distances, h (T + 1, M)). The decisions have T
+    /// rows, row k the decision taken in state k that led to state k + 1 (u_nominal, u, alpha,
+    /// alpha_min, active, feasible, alpha_dt_exceeds, backup, backup_accepted,
+    /// backup_min_distance). No column holds a placeholder: `traj["u"].mean()` is the mean
+    /// applied acceleration.
+    #[pyo3(signature = (policy=None, steps=None, alpha_nominal=None, stop_at_end=false, stop_at_collision=false), text_signature = "($self, policy=None, steps=None, alpha_nominal=None, stop_at_end=False, stop_at_collision=False)")]
     fn rollout<'py>(
         &mut self,
         py: Python<'py>,
         policy: Option<&Bound<'py, PyAny>>,
-        steps: Option<usize>,
+        steps: Option<&Bound<'py, PyAny>>,
         alpha_nominal: Option<f64>,
         stop_at_end: bool,
         stop_at_collision: bool,
     ) -> PyResult<Bound<'py, PyDict>> {
         let cfg = RolloutConfig {
-            steps: steps.unwrap_or(self.inner.scenario().steps),
+            steps: opt_unsigned("steps", steps)?.unwrap_or(self.inner.scenario().steps),
             alpha_nominal,
             stop_at_end,
             stop_at_collision,
@@ -148,10 +189,10 @@ impl PySimulator {
                 &cfg,
             )
             .map_err(|e| e.0)?;
-        rollout_dict(py, &tr)
+        rollout_dict(py, &tr, Rows::Decisions)
     }
 
-    /// Centre distances from the ego to each other vehicle.
+    /// Centre distances from the ego to each other vehicle, shape (M,).
     fn distances<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
         PyArray1::from_slice(py, self.inner.distances())
     }
@@ -161,17 +202,50 @@ impl PySimulator {
         self.inner.scenario().to_toml().map_err(py_err)
     }
 
+    /// The time step Δt (s).
     #[getter]
     fn dt(&self) -> f64 {
         self.inner.dt()
     }
+    /// Steps since the last reset.
     #[getter]
     fn steps_done(&self) -> usize {
         self.inner.steps_done()
     }
+    /// The number M of other vehicles.
     #[getter]
     fn n_others(&self) -> usize {
         self.inner.others().len()
+    }
+
+    /// An independent copy with the whole state (the RNG stream included).
+    fn __copy__(&self) -> Self {
+        PySimulator {
+            inner: self.inner.clone(),
+        }
+    }
+    /// An independent copy with the whole state (the RNG stream included).
+    #[pyo3(signature = (memo), text_signature = "($self, memo)")]
+    fn __deepcopy__(&self, memo: &Bound<'_, PyAny>) -> Self {
+        let _ = memo;
+        self.__copy__()
+    }
+    /// Pickles the whole state (the RNG stream included).
+    fn __reduce__<'py>(
+        slf: &Bound<'py, Self>,
+    ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyBytes>,))> {
+        reduce(slf.as_any(), "Simulator", &slf.borrow().inner)
+    }
+    /// A simulator from the state `pickle` saved (`__reduce__`); a damaged state raises
+    /// ValueError.
+    #[classmethod]
+    fn _from_state(
+        _cls: &Bound<'_, pyo3::types::PyType>,
+        state: &Bound<'_, PyAny>,
+    ) -> PyResult<Self> {
+        Ok(PySimulator {
+            inner: restore("Simulator", state)?,
+        })
     }
 }
 

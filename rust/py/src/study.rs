@@ -6,9 +6,9 @@ use std::time::Duration;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use crate::convert::{columns_dict, fields_dict, scenario_from_py};
+use crate::convert::{columns_dict, fields_dict, opt_unsigned, scenario_from_py, unsigned};
 use crate::error::py_err;
-use crate::sim::rollout_dict;
+use crate::sim::{rollout_dict, Rows};
 use safemerge_core as smc;
 use smc::study::{self as st, ValidityConfig};
 
@@ -34,18 +34,22 @@ fn validity_config(
 /// since its last call, and Ctrl-C stops the study (KeyboardInterrupt).
 /// Returns {"summary": dict, "columns": dict of (trials,) arrays}.
 #[pyfunction]
-#[pyo3(signature = (scenario, trials, seed=0, alpha_range=(0.1, 1.0), u_nominal_range=None, chunk=500, progress=None))]
+#[pyo3(signature = (scenario, trials, seed=None, alpha_range=(0.1, 1.0), u_nominal_range=None, chunk=None, progress=None),
+       text_signature = "(scenario, trials, seed=0, alpha_range=(0.1, 1.0), u_nominal_range=None, chunk=500, progress=None)")]
 #[allow(clippy::too_many_arguments)]
 fn validity_study<'py>(
     py: Python<'py>,
     scenario: &Bound<'py, PyAny>,
-    trials: usize,
-    seed: u64,
+    trials: &Bound<'py, PyAny>,
+    seed: Option<&Bound<'py, PyAny>>,
     alpha_range: (f64, f64),
     u_nominal_range: Option<(f64, f64)>,
-    chunk: usize,
+    chunk: Option<&Bound<'py, PyAny>>,
     progress: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
+    let trials: usize = unsigned("trials", trials)?;
+    let seed = opt_unsigned("seed", seed)?.unwrap_or(0);
+    let chunk = opt_unsigned("chunk", chunk)?.unwrap_or(500);
     let cfg = validity_config(scenario, alpha_range, u_nominal_range, chunk)?;
     let done = AtomicUsize::new(0);
     let stop = AtomicBool::new(false);
@@ -103,45 +107,55 @@ fn validity_study<'py>(
     Ok(out)
 }
 
-/// Replays trial `index` of a validity study: {"stats": dict, "trace": dict of arrays}.
+/// Replays trial `index` of a validity study: {"stats": dict, "trace": dict of arrays}. The
+/// trace is a recorded run as `trace` returns it.
 #[pyfunction]
-#[pyo3(signature = (scenario, index, seed=0, alpha_range=(0.1, 1.0), u_nominal_range=None))]
+#[pyo3(signature = (scenario, index, seed=None, alpha_range=(0.1, 1.0), u_nominal_range=None),
+       text_signature = "(scenario, index, seed=0, alpha_range=(0.1, 1.0), u_nominal_range=None)")]
 fn validity_trial_trace<'py>(
     py: Python<'py>,
     scenario: &Bound<'py, PyAny>,
-    index: u64,
-    seed: u64,
+    index: &Bound<'py, PyAny>,
+    seed: Option<&Bound<'py, PyAny>>,
     alpha_range: (f64, f64),
     u_nominal_range: Option<(f64, f64)>,
 ) -> PyResult<Bound<'py, PyDict>> {
+    let index: u64 = unsigned("index", index)?;
+    let seed = opt_unsigned("seed", seed)?.unwrap_or(0);
     let cfg = validity_config(scenario, alpha_range, u_nominal_range, 1)?;
     let (stats, tr) = py
         .allow_threads(|| st::validity_trace(&cfg, seed, index))
         .map_err(py_err)?;
     let d = PyDict::new(py);
     d.set_item("stats", fields_dict(py, &stats)?)?;
-    d.set_item("trace", rollout_dict(py, &tr)?)?;
+    d.set_item("trace", rollout_dict(py, &tr, Rows::States)?)?;
     Ok(d)
 }
 
 /// One recorded run with a constant ū (default: the scenario's `ego.u_nominal`) and ᾱ
 /// (default: the scenario's `filter.alpha`), under the scenario's filter: the simulator's
-/// rollout (`Simulator(scenario, seed=seed).rollout(u_nominal, steps, alpha_nominal, ...)`),
-/// the same dict. It stops at a collision unless `stop_at_collision=False`, and also at the end
-/// of the merge zone with `stop_at_end=True`.
+/// rollout (`Simulator(scenario, seed=seed).rollout(u_nominal, steps, alpha_nominal, ...)`).
+/// It stops at a collision unless `stop_at_collision=False`, and also at the end of the merge
+/// zone with `stop_at_end=True`. Its dict is `Simulator.rollout`'s with one difference, kept for
+/// the experiments' step indexing: every column has a row per state (T + 1), and row k ≥ 1 of a
+/// decision column holds the decision that led to state k; row 0 holds placeholders (ū and the
+/// filter's numbers NaN, `feasible` True, the flags False).
 #[pyfunction]
-#[pyo3(signature = (scenario, u_nominal=None, alpha_nominal=None, steps=None, stop_at_end=false, seed=0, stop_at_collision=true))]
+#[pyo3(signature = (scenario, u_nominal=None, alpha_nominal=None, steps=None, stop_at_end=false, seed=None, stop_at_collision=true),
+       text_signature = "(scenario, u_nominal=None, alpha_nominal=None, steps=None, stop_at_end=False, seed=0, stop_at_collision=True)")]
 #[allow(clippy::too_many_arguments)]
 fn trace<'py>(
     py: Python<'py>,
     scenario: &Bound<'py, PyAny>,
     u_nominal: Option<f64>,
     alpha_nominal: Option<f64>,
-    steps: Option<usize>,
+    steps: Option<&Bound<'py, PyAny>>,
     stop_at_end: bool,
-    seed: u64,
+    seed: Option<&Bound<'py, PyAny>>,
     stop_at_collision: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
+    let steps = opt_unsigned("steps", steps)?;
+    let seed = opt_unsigned("seed", seed)?.unwrap_or(0);
     let cfg = st::TraceConfig {
         u_nominal,
         alpha_nominal,
@@ -152,7 +166,7 @@ fn trace<'py>(
         ..st::TraceConfig::new(scenario_from_py(scenario)?)
     };
     let tr = py.allow_threads(|| st::run_trace(&cfg)).map_err(py_err)?;
-    rollout_dict(py, &tr)
+    rollout_dict(py, &tr, Rows::States)
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {

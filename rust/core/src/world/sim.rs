@@ -43,6 +43,14 @@ pub struct StepRecord {
     pub ego_v: f64,
 }
 
+impl StepRecord {
+    /// Whether field `name` of [`Fields::visit`] belongs to the decision taken at the state
+    /// before the step (ū and the filter's fields) rather than to the state the step left.
+    pub fn is_decision_field(name: &str) -> bool {
+        name == "u_nominal" || FilterStep::names().contains(&name)
+    }
+}
+
 impl Fields for StepRecord {
     fn visit(&self, f: &mut impl FnMut(&'static str, Value)) {
         f("time", self.time.into());
