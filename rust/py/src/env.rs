@@ -155,20 +155,7 @@ impl PyMergeEnv {
         to_py(py, self.inner.sim().filter().config())
     }
 
-    /// An independent copy with the whole state (the RNG stream included).
-    fn __copy__(&self) -> Self {
-        PyMergeEnv {
-            inner: self.inner.clone(),
-            obs: self.obs.clone(),
-        }
-    }
-    /// An independent copy with the whole state (the RNG stream included).
-    #[pyo3(signature = (memo), text_signature = "($self, memo)")]
-    fn __deepcopy__(&self, memo: &Bound<'_, PyAny>) -> Self {
-        let _ = memo;
-        self.__copy__()
-    }
-    /// Pickles the whole state (the RNG stream included).
+    /// The whole state (the RNG stream included) for `pickle`, `copy.copy` and `copy.deepcopy`.
     fn __reduce__<'py>(
         slf: &Bound<'py, Self>,
     ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyBytes>,))> {

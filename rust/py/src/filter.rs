@@ -352,19 +352,7 @@ impl PySafetyFilter {
         )
     }
 
-    /// An independent copy, the rule's state included.
-    fn __copy__(&self) -> Self {
-        PySafetyFilter {
-            inner: self.inner.clone(),
-        }
-    }
-    /// An independent copy, the rule's state included.
-    #[pyo3(signature = (memo), text_signature = "($self, memo)")]
-    fn __deepcopy__(&self, memo: &Bound<'_, PyAny>) -> Self {
-        let _ = memo;
-        self.__copy__()
-    }
-    /// Pickles the configuration and the rule's state.
+    /// The configuration and the rule's state, for `pickle`, `copy.copy` and `copy.deepcopy`.
     fn __reduce__<'py>(
         slf: &Bound<'py, Self>,
     ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyBytes>,))> {

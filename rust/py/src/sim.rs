@@ -218,19 +218,7 @@ impl PySimulator {
         self.inner.others().len()
     }
 
-    /// An independent copy with the whole state (the RNG stream included).
-    fn __copy__(&self) -> Self {
-        PySimulator {
-            inner: self.inner.clone(),
-        }
-    }
-    /// An independent copy with the whole state (the RNG stream included).
-    #[pyo3(signature = (memo), text_signature = "($self, memo)")]
-    fn __deepcopy__(&self, memo: &Bound<'_, PyAny>) -> Self {
-        let _ = memo;
-        self.__copy__()
-    }
-    /// Pickles the whole state (the RNG stream included).
+    /// The whole state (the RNG stream included) for `pickle`, `copy.copy` and `copy.deepcopy`.
     fn __reduce__<'py>(
         slf: &Bound<'py, Self>,
     ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyBytes>,))> {
