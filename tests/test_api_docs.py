@@ -15,7 +15,7 @@ FUNCTIONS = [o for n, o in vars(_core).items() if callable(o) and not inspect.is
 def _members(cls):
     """The public methods and properties a class defines, and the copy protocol it adds."""
     for name, obj in vars(cls).items():
-        if not name.startswith("_") or name in ("__init__", "__reduce__", "_from_state"):
+        if not name.startswith("_") or name in ("__init__", "__deepcopy__", "__reduce__", "_from_state"):
             yield name, obj
 
 

@@ -352,7 +352,16 @@ impl PySafetyFilter {
         )
     }
 
-    /// The configuration and the rule's state, for `pickle`, `copy.copy` and `copy.deepcopy`.
+    /// An independent copy (`copy.deepcopy`): the configuration and the rule's state,
+    /// cloned in Rust (faster than the pickle round trip of `__reduce__`, the same state).
+    #[pyo3(signature = (memo), text_signature = "($self, memo)")]
+    fn __deepcopy__(&self, memo: &Bound<'_, PyAny>) -> Self {
+        let _ = memo;
+        PySafetyFilter {
+            inner: self.inner.clone(),
+        }
+    }
+    /// The configuration and the rule's state, for `pickle` and `copy.copy`.
     fn __reduce__<'py>(
         slf: &Bound<'py, Self>,
     ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyBytes>,))> {

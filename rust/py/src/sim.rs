@@ -218,7 +218,16 @@ impl PySimulator {
         self.inner.others().len()
     }
 
-    /// The whole state (the RNG stream included) for `pickle`, `copy.copy` and `copy.deepcopy`.
+    /// An independent copy (`copy.deepcopy`): the whole state (the RNG stream included), cloned in Rust
+    /// (faster than the pickle round trip of `__reduce__`, the same state).
+    #[pyo3(signature = (memo), text_signature = "($self, memo)")]
+    fn __deepcopy__(&self, memo: &Bound<'_, PyAny>) -> Self {
+        let _ = memo;
+        PySimulator {
+            inner: self.inner.clone(),
+        }
+    }
+    /// The whole state (the RNG stream included) for `pickle` and `copy.copy`.
     fn __reduce__<'py>(
         slf: &Bound<'py, Self>,
     ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyBytes>,))> {
