@@ -435,3 +435,8 @@ def test_filter_config_is_a_property_everywhere():
     assert env.unwrapped.filter_config["mode"] == "paper" and env.unwrapped.filter_config["alpha"] == 0.7
     assert sm.BatchEnv(2, "default").filter_config["mode"] == "adaptive"
     assert sm.SafetyFilter(mode="fixed").config["mode"] == "fixed"
+
+
+def test_a_misspelt_filter_names_the_keyword_the_user_typed():
+    with pytest.raises(ValueError, match=r'invalid value for `filter`: "adaptve" \(expected one of "none", "fixed"'):
+        gym.make("SafeMerge-v0", filter="adaptve")

@@ -155,8 +155,8 @@ impl PyMergeEnv {
         to_py(py, self.inner.sim().filter().config())
     }
 
-    /// An independent copy (`copy.deepcopy`): the whole state (the RNG stream included), cloned in Rust
-    /// (faster than the pickle round trip of `__reduce__`, the same state).
+    /// An independent copy (`copy.deepcopy`): the whole state (the RNG stream included),
+    /// cloned in Rust (faster than the pickle round trip of `__reduce__`, the same state).
     #[pyo3(signature = (memo), text_signature = "($self, memo)")]
     fn __deepcopy__(&self, memo: &Bound<'_, PyAny>) -> Self {
         let _ = memo;
