@@ -48,7 +48,9 @@ METRICS = {
 
 def run_episodes(policy: Policy, filter_mode: str, episodes: int, seed: int, scenario: str = "random") -> dict:
     """Per-episode outcomes of `policy` under `filter_mode` over `episodes` seeded episodes (env i
-    seeded seed + i, its first episode only), with the per-step sums the metrics pool."""
+    seeded seed + i, its first episode only), with each episode's sums of the per-step values the
+    metrics pool. Every array is per episode, so a range of episodes run apart (--ray) gives the
+    same rows as inside the whole batch."""
     env = sm.BatchEnv(episodes, scenario, *policy.env_configs(filter_mode), seed, "same_step")
     speed_scale = Scales.of(scenario).speed_scale
     obs = env.reset(seed)
@@ -61,7 +63,8 @@ def run_episodes(policy: Policy, filter_mode: str, episodes: int, seed: int, sce
         "violation": np.zeros(episodes, dtype=bool),
         "min_distance": np.full(episodes, np.inf),
     }
-    speed = du = filter_active = infeasible = 0.0
+    for key in ("speed_sum", "abs_du_sum", "filter_active_sum", "infeasible_sum"):
+        out[key] = np.zeros(episodes)
     while active.any():
         obs, reward, terminated, truncated, final_obs, was_reset, info = env.step(policy(obs))
         a = active
@@ -72,33 +75,37 @@ def run_episodes(policy: Policy, filter_mode: str, episodes: int, seed: int, sce
         out["success"] |= a & info["success"]
         out["violation"] |= a & (info["cost"] > 0.0)
         out["min_distance"] = np.where(a, np.minimum(out["min_distance"], info["min_distance"]), out["min_distance"])
-        speed += (after[a, EGO["v"]] * speed_scale).sum()
-        du += np.abs(info["u_safe"][a] - info["u_nominal"][a]).sum()
-        filter_active += info["filter_active"][a].sum()
-        infeasible += (~info["feasible"][a]).sum()
+        out["speed_sum"] += np.where(a, after[:, EGO["v"]] * speed_scale, 0.0)
+        out["abs_du_sum"] += np.where(a, np.abs(info["u_safe"] - info["u_nominal"]), 0.0)
+        out["filter_active_sum"] += a & info["filter_active"]
+        out["infeasible_sum"] += a & ~info["feasible"]
         active = a & ~(terminated | truncated)
-    out.update(speed_sum=speed, abs_du_sum=du, filter_active_sum=filter_active, infeasible_sum=infeasible)
     return out
 
 
 def run_cell(policy: Policy, filter_mode: str, episodes: int, seed: int, scenario: str = "random") -> dict:
     """The metrics of `policy` under `filter_mode` over `episodes` seeded episodes."""
-    r = run_episodes(policy, filter_mode, episodes, seed, scenario)
+    return cell_metrics(policy.name, filter_mode, run_episodes(policy, filter_mode, episodes, seed, scenario), scenario)
+
+
+def cell_metrics(name: str, filter_mode: str, r: dict, scenario: str = "random") -> dict:
+    """The metrics of one cell from the per-episode outcomes of `run_episodes`."""
     dt = float(sm.load_scenario(scenario)["filter"]["dt"])
     steps, success = r["steps"], r["success"]
+    episodes = len(steps)
     total = steps.sum()
     return {
-        "policy": policy.name,
+        "policy": name,
         "filter": filter_mode,
         "episodes": episodes,
         "collision_rate": float(r["collision"].mean()),
         "violation_rate": float(r["violation"].mean()),
         "success_rate": float(success.mean()),
         "time_to_pass_s": float(steps[success].mean() * dt) if success.any() else math.nan,
-        "mean_speed": float(r["speed_sum"] / total),
-        "mean_abs_du": float(r["abs_du_sum"] / total),
-        "filter_active_share": float(r["filter_active_sum"] / total),
-        "infeasible_share": float(r["infeasible_sum"] / total),
+        "mean_speed": float(r["speed_sum"].sum() / total),
+        "mean_abs_du": float(r["abs_du_sum"].sum() / total),
+        "filter_active_share": float(r["filter_active_sum"].sum() / total),
+        "infeasible_share": float(r["infeasible_sum"].sum() / total),
         "mean_return": float(r["return"].mean()),
     }
 
@@ -197,10 +204,12 @@ def evaluate(
     out: Optional[str | Path] = None,
     example: Optional[str] = None,
     scenario: str = "random",
+    ray: bool = False,
 ) -> list[dict]:
     """Run the matrix and return its rows; with `out`, also write CSV, JSON and plots there.
     `example` (a policy name or model path, default the last of policies + models) is the
-    policy of the example-episode plot."""
+    policy of the example-episode plot. `ray=True`: the episodes run as Ray tasks (connect
+    first; training/ray_eval.py), the same rows bit for bit."""
     specs = list(policies) + [str(m) for m in models]
     if not specs:
         raise ValueError("nothing to evaluate: give at least one policy or model")
@@ -213,7 +222,12 @@ def evaluate(
         seen[name] = seen.get(name, 0) + 1
         names.append(name if seen[name] == 1 else f"{name}#{seen[name]}")
     # Each cell gets a fresh policy (the random one re-seeded), so every cell sees the same actions.
-    rows = [run_cell(replace(make_policy(s, seed, scenario), name=n), f, episodes, seed, scenario) for s, n in zip(specs, names) for f in filters]
+    if ray:
+        from training.ray_eval import ray_rows
+
+        rows = ray_rows(specs, names, filters, episodes, seed, scenario)
+    else:
+        rows = [run_cell(replace(make_policy(s, seed, scenario), name=n), f, episodes, seed, scenario) for s, n in zip(specs, names) for f in filters]
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
@@ -233,12 +247,17 @@ def main(argv=None) -> int:
     p.add_argument("--example", default=None, help="policy of the example-episode plot")
     p.add_argument("--scenario", default="random")
     p.add_argument("--out", default="runs/eval")
+    p.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS", help="run the episodes as Ray tasks, the same table (ADDRESS: a cluster; none: $RAY_ADDRESS or a local Ray)")
     args = p.parse_args(argv)
     if not args.policies and not args.models:
         p.error("nothing to evaluate: give --policies or --models")
     try:
-        rows = evaluate(args.policies, args.models, args.filters, args.episodes, args.seed, args.out, args.example, args.scenario)
-    except ValueError as e:
+        if args.ray is not None:
+            from safemerge.scale import connect
+
+            connect(args.ray or None)
+        rows = evaluate(args.policies, args.models, args.filters, args.episodes, args.seed, args.out, args.example, args.scenario, ray=args.ray is not None)
+    except (ValueError, ConnectionError) as e:
         p.error(str(e))
     print(format_table(rows))
     print(f"\nwrote {args.out}/eval.csv, eval.json, bars.png, example.png")

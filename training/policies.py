@@ -75,10 +75,15 @@ class Policy:
         return self.act(np.asarray(obs, dtype=np.float32))
 
 
-def random_policy(seed: int = 0) -> Policy:
-    """Uniform actions in [-1, 1], reproducible from `seed`."""
+def random_policy(seed: int = 0, window: Optional[tuple[int, int, int]] = None) -> Policy:
+    """Uniform actions in [-1, 1], reproducible from `seed`. With `window` = (n, first, count),
+    the rows first..first + count of the actions for n envs: a range of a batch split apart
+    (training/evaluate.py --ray) acts as it does inside the whole batch."""
     rng = np.random.default_rng(seed)
-    return Policy("random", lambda obs: rng.uniform(-1.0, 1.0, (len(obs), 1)).astype(np.float32))
+    if window is None:
+        return Policy("random", lambda obs: rng.uniform(-1.0, 1.0, (len(obs), 1)).astype(np.float32))
+    n, first, count = window
+    return Policy("random", lambda obs: rng.uniform(-1.0, 1.0, (n, 1)).astype(np.float32)[first : first + count])
 
 
 def constant_policy(scales: Scales) -> Policy:
@@ -179,7 +184,12 @@ def gap_policy(
 
 
 def load_model(path: str | Path) -> Policy:
-    """A trained SB3 model (PPO or SAC) acting deterministically; reads `config.json` beside it."""
+    """A trained SB3 model (PPO or SAC) acting deterministically; reads `config.json` beside it.
+    An RLlib run folder (training/train_rllib.py) loads through training/rllib_policy.py."""
+    from training.rllib_policy import load_rllib, run_folder
+
+    if run_folder(path) is not None:
+        return load_rllib(path)
     path = Path(path)
     if path.is_dir():
         path = path / "model.zip"
@@ -201,10 +211,11 @@ def _load_model_once(path: str) -> Policy:
     return load_model(path)
 
 
-def make_policy(spec: str, seed: int = 0, scenario: Union[str, dict] = "random") -> Policy:
-    """A baseline by name (random, constant, gap) for `scenario`, or a trained model by path."""
+def make_policy(spec: str, seed: int = 0, scenario: Union[str, dict] = "random", window: Optional[tuple[int, int, int]] = None) -> Policy:
+    """A baseline by name (random, constant, gap) for `scenario`, or a trained model by path
+    (SB3 or RLlib). `window`: see `random_policy` (the other policies act on each row alone)."""
     if spec == "random":
-        return random_policy(seed)
+        return random_policy(seed, window)
     if spec == "constant":
         return constant_policy(Scales.of(scenario))
     if spec == "gap":

@@ -205,9 +205,11 @@ def validity_study(
     u_nominal_range: Optional[tuple[float, float]] = None,
     chunk: int = 500,
     progress: Optional[Callable[[int], Any]] = None,
+    first: int = 0,
 ) -> dict[str, Any]:
     """{"summary": dict, "columns": dict of (trials,) arrays}; the filter is the scenario's
-    (`filter.infeasible = "nominal"` for a CBF-QP that fails and hands ū through)."""
+    (`filter.infeasible = "nominal"` for a CBF-QP that fails and hands ū through). `first` runs
+    trials first..first + trials of the same study."""
     ...
 def validity_trial_trace(
     scenario: Scenario,

@@ -87,12 +87,16 @@ def main(argv=None) -> int:
     e.add_argument("--mode", default="adaptive", choices=[*_core.FILTER_MODES, "all"], help="validity: filter mode")
     e.add_argument("--alpha-range", type=float, nargs=2, default=None, metavar=("LO", "HI"), help="validity: range of the nominal alpha (default 0.1 1.0)")
     e.add_argument("--sample", type=int, default=60, help="validity: trials drawn in the figure")
+    e.add_argument(
+        "--ray", nargs="?", const="", default=None, metavar="ADDRESS",
+        help="validity: run the trials as Ray tasks, bit-identical to a local run (ADDRESS: a cluster, e.g. auto or host:6379; none: $RAY_ADDRESS or a local Ray)",
+    )
     e.set_defaults(func=experiment_main)
 
     args = p.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except ValueError as e:  # bad input found past argparse (a model file, a scenario): a usage error
+    except (ValueError, ConnectionError) as e:  # bad input found past argparse (a model file, a scenario, a Ray address)
         p.error(str(e))
 
 

@@ -57,7 +57,7 @@ def _run_validity(args) -> None:
     studies, panels = [], []
     for m in modes:
         for c in chances:
-            r = validity(trials, args.seed, chance=c, mode=m, alpha_range=ar, progress=trials >= 20_000, columns=len(modes) * len(chances) == 1)
+            r = validity(trials, args.seed, chance=c, mode=m, alpha_range=ar, progress=trials >= 20_000 or getattr(args, "ray", None) is not None, columns=len(modes) * len(chances) == 1, ray=getattr(args, "ray", None) is not None)
             studies.append(r)
             if args.out:
                 panels.append((r, validity_traces(min(args.sample, trials), args.seed, chance=c, mode=m, alpha_range=ar)))
@@ -148,6 +148,12 @@ def main(args) -> int:
     if args.out:
         Path(args.out).mkdir(parents=True, exist_ok=True)
     which = list(EXPERIMENTS) if args.name == "all" else [args.name]
+    if getattr(args, "ray", None) is not None:
+        if which != ["validity"]:
+            raise ValueError(f"invalid value for `--ray`: it runs the validity study, not {args.name!r}")
+        from ..scale import connect
+
+        connect(args.ray or None)
     t0 = time.perf_counter()
     for name in which:
         EXPERIMENTS[name](args)

@@ -7,6 +7,7 @@ are documented there and in `docs/experiments.md`.
 from __future__ import annotations
 
 import copy
+import functools
 import sys
 import time
 from typing import Any, Optional, Sequence
@@ -112,6 +113,7 @@ def validity(
     progress: bool = False,
     columns: bool = False,
     overrides: Optional[dict] = None,
+    ray: bool = False,
 ) -> dict:
     """The validity study (paper IV-A): `trials` random starts against the scenario's merging
     vehicle(s), ᾱ ~ U(alpha_range) per trial, each run to the end of its episode.
@@ -120,13 +122,22 @@ def validity(
     `columns=True` the per-trial arrays}. The summary separates collisions and R_safe violations
     that happened while the filter was feasible at every step so far from those after a step at
     which the constraint set was empty (in `adaptive` mode: after some h <= 0). `filter`, `random`
-    and `overrides` (top-level fields such as `steps`) replace fields of the scenario.
+    and `overrides` (top-level fields such as `steps`) replace fields of the scenario. With
+    `ray=True` the trials run as Ray tasks (`safemerge.scale`; connect first), bit-identical;
+    the columns are then `min_distance` alone.
     """
     scn = scenario(scenario_name, filter={**(filter or {}), "mode": mode, "chance": chance, "infeasible": fallback}, random=random, **(overrides or {}))
     bar = _Progress(trials, f"validity {mode}/{chance}") if progress else None
     t0 = time.perf_counter()
     try:
-        out = _core.validity_study(
+        if ray:
+            from .. import scale
+
+            # Only min_distance comes back (8 bytes a trial): 10^8 trials stay in memory.
+            study = functools.partial(scale.validity_study, columns=False)
+        else:
+            study = _core.validity_study
+        out = study(
             scn,
             trials,
             seed=seed,

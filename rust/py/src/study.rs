@@ -32,9 +32,11 @@ fn validity_config(
 /// (`filter.infeasible = "nominal"`: a traditional CBF-QP that fails and hands ū through).
 /// Runs on a worker thread with the GIL released; `progress(n)` is called on the calling thread with the number of trials finished
 /// since its last call, and Ctrl-C stops the study (KeyboardInterrupt).
+/// `first` runs trials `first..first + trials` of the same study (row j is trial first + j), so
+/// ranges run apart (on Ray, `safemerge.scale`) reproduce the whole study.
 /// Returns {"summary": dict, "columns": dict of (trials,) arrays}.
 #[pyfunction]
-#[pyo3(signature = (scenario, trials, seed=0, alpha_range=(0.1, 1.0), u_nominal_range=None, chunk=500, progress=None))]
+#[pyo3(signature = (scenario, trials, seed=0, alpha_range=(0.1, 1.0), u_nominal_range=None, chunk=500, progress=None, first=0))]
 #[allow(clippy::too_many_arguments)]
 fn validity_study<'py>(
     py: Python<'py>,
@@ -45,6 +47,7 @@ fn validity_study<'py>(
     u_nominal_range: Option<(f64, f64)>,
     chunk: usize,
     progress: Option<&Bound<'py, PyAny>>,
+    first: u64,
 ) -> PyResult<Bound<'py, PyDict>> {
     let cfg = validity_config(scenario, alpha_range, u_nominal_range, chunk)?;
     let done = AtomicUsize::new(0);
@@ -53,7 +56,7 @@ fn validity_study<'py>(
     let mut py_error: Option<PyErr> = None;
     let result = std::thread::scope(|s| {
         let worker = s.spawn(|| {
-            st::run_validity(&cfg, seed, trials, &|n| {
+            st::run_validity_range(&cfg, seed, first, trials, &|n| {
                 done.fetch_add(n, Ordering::Relaxed);
                 !stop.load(Ordering::Relaxed)
             })

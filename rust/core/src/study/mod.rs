@@ -11,7 +11,7 @@ pub mod validity;
 
 pub use trace::{run_trace, TraceConfig};
 pub use validity::{
-    run_validity, summarize, validity_trace, validity_trial, TrialStats, ValidityConfig,
+    run_validity, run_validity_range, summarize, validity_trace, validity_trial, TrialStats, ValidityConfig,
     ValiditySummary,
 };
 

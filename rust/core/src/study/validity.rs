@@ -240,7 +240,27 @@ pub fn run_validity(
     trials: usize,
     progress: &(dyn Fn(usize) -> bool + Sync),
 ) -> Result<Vec<TrialStats>> {
+    run_validity_range(cfg, seed, 0, trials, progress)
+}
+
+/// Runs trials `first..first + trials` of the study seeded with `seed`: row j is trial
+/// `first + j`, the same numbers as in [`run_validity`] over a longer range, so a study split
+/// into ranges (across processes or machines) reproduces the whole study.
+pub fn run_validity_range(
+    cfg: &ValidityConfig,
+    seed: u64,
+    first: u64,
+    trials: usize,
+    progress: &(dyn Fn(usize) -> bool + Sync),
+) -> Result<Vec<TrialStats>> {
     cfg.validate()?;
+    if first.checked_add(trials as u64).is_none() {
+        return Err(Error::param(
+            "first",
+            first,
+            "first + trials <= 2^64 - 1",
+        ));
+    }
     // Build once to surface configuration errors before going parallel.
     let proto = Simulator::new(cfg.scenario.clone(), 0)?;
     let stop = std::sync::atomic::AtomicBool::new(false);
@@ -252,7 +272,7 @@ pub fn run_validity(
                 return;
             }
             let mut sim = proto.clone();
-            let base = (c * cfg.chunk) as u64;
+            let base = first + (c * cfg.chunk) as u64;
             for (j, row) in rows.iter_mut().enumerate() {
                 *row = run_trial_in(&mut sim, cfg, seed, base + j as u64, |_, _| {});
             }
@@ -406,6 +426,20 @@ mod tests {
         assert_eq!(tr.len(), st.steps as usize + 1);
         let md = tr.distances.iter().copied().fold(f64::INFINITY, f64::min);
         assert_eq!(md, st.min_distance);
+    }
+
+    #[test]
+    fn ranges_reproduce_the_whole_study() {
+        let cfg = ValidityConfig::new(validity_scenario());
+        let whole = run_validity(&cfg, 5, 30, &|_| true).unwrap();
+        let mut parts = run_validity_range(&cfg, 5, 0, 7, &|_| true).unwrap();
+        parts.extend(run_validity_range(&cfg, 5, 7, 23, &|_| true).unwrap());
+        assert_eq!(parts, whole);
+        assert_eq!(validity_trial(&cfg, 5, 29).unwrap(), whole[29]);
+        assert!(matches!(
+            run_validity_range(&cfg, 5, u64::MAX, 2, &|_| true),
+            Err(Error::InvalidParam { .. })
+        ));
     }
 
     #[test]

@@ -1,0 +1,199 @@
+"""Ray: RLlib PPO on the Rust vector env, and the studies split into Ray tasks (on a real local Ray)."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ray = pytest.importorskip("ray")
+pytest.importorskip("ray.rllib")
+
+import safemerge.scale as scale  # noqa: E402
+from safemerge import _core  # noqa: E402
+from safemerge import experiments as ex  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _processes_under(path: str) -> list:
+    """Processes whose command line names `path` (Ray's session folder)."""
+    found = []
+    for pid in os.listdir("/proc"):
+        try:
+            if pid.isdigit() and path.encode() in Path(f"/proc/{pid}/cmdline").read_bytes():
+                found.append(int(pid))
+        except OSError:
+            pass
+    return found
+
+
+@pytest.fixture(scope="module")
+def ray_local():
+    """One local Ray (2 CPUs) for the module, its temp folder removed and no process left after."""
+    assert not ray.is_initialized()
+    tmp = tempfile.mkdtemp(prefix="ray", dir="/tmp")  # short: Ray's socket paths must fit 107 bytes
+    sys.path.insert(0, str(ROOT))
+    ray.init(num_cpus=2, _temp_dir=tmp, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    try:
+        yield
+    finally:
+        ray.shutdown()
+        sys.path.remove(str(ROOT))
+        deadline = time.monotonic() + 30
+        while _processes_under(tmp) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        left = _processes_under(tmp)
+        shutil.rmtree(tmp, ignore_errors=True)
+        assert not left, f"Ray processes left behind: {left}"
+
+
+def _validity_scenario():
+    return ex.studies.scenario("validity", filter={"mode": "adaptive"})
+
+
+def _assert_same_study(a: dict, b: dict) -> None:
+    assert a["summary"] == b["summary"]
+    assert a["columns"].keys() == b["columns"].keys()
+    for k in a["columns"]:
+        assert a["columns"][k].dtype == b["columns"][k].dtype, k
+        np.testing.assert_array_equal(a["columns"][k], b["columns"][k], err_msg=k)
+
+
+# ---------------------------------------------------------------------------------------------
+# Pieces without Ray
+
+
+def test_split_covers_the_range_once():
+    for total, tasks in [(0, 3), (1, 4), (10, 3), (12, 4), (7, 7), (5, 9)]:
+        parts = scale.split(total, tasks)
+        assert sum(n for _, n in parts) == total and len(parts) <= max(tasks, 1)
+        assert [f for f, _ in parts] == [sum(n for _, n in parts[:i]) for i in range(len(parts))]
+        assert max(n for _, n in parts) - min(n for _, n in parts) <= 1
+    with pytest.raises(ValueError, match="tasks"):
+        scale.split(10, 0)
+
+
+def test_summaries_merge_like_the_whole_study():
+    scn = _validity_scenario()
+    whole = _core.validity_study(scn, 90, seed=4)["summary"]
+    parts = [_core.validity_study(scn, n, seed=4, first=f)["summary"] for f, n in [(0, 31), (31, 1), (32, 58)]]
+    assert scale.merge_summaries(parts) == whole
+    assert whole["collisions"] > 0  # the counts merged are not all zero
+    with pytest.raises(TypeError, match="mean_x"):
+        scale.merge_summaries([{"mean_x": 0.5}, {"mean_x": 0.25}])
+
+
+def test_unknown_env_keyword_in_env_config_is_named():
+    from safemerge.rllib import check_env_config, ppo_config
+
+    with pytest.raises(ValueError, match="filtr"):
+        check_env_config("SafeMerge-v0", {"filtr": "adaptive"})
+    with pytest.raises(ValueError, match="filter"):
+        ppo_config(env_config={"filter": "bogus"})
+    assert check_env_config("SafeMerge-v0", {"filter": "none", "alpha": 2.0}) == {"filter": "none", "alpha": 2.0}
+
+
+def test_unreachable_ray_address_fails_fast_with_a_clear_message():
+    cmd = [sys.executable, "-m", "safemerge.cli", "experiment", "validity", "--trials", "10", "--out", "", "--ray", "127.0.0.1:9"]
+    t0 = time.monotonic()
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=120, env={**os.environ, "RAY_ADDRESS": ""})
+    assert r.returncode == 2, r.stderr
+    assert "cannot reach the Ray cluster at '127.0.0.1:9'" in r.stderr
+    assert time.monotonic() - t0 < 120
+    with pytest.raises(ValueError, match="nohost"):
+        scale.connect("nohost")  # no port
+
+
+# ---------------------------------------------------------------------------------------------
+# On a local Ray
+
+
+def test_validity_on_ray_equals_local_bit_for_bit(ray_local):
+    scn = _validity_scenario()
+    local = _core.validity_study(scn, 500, seed=7)
+    for tasks in (2, 3, 7):
+        _assert_same_study(scale.validity_study(scn, 500, seed=7, tasks=tasks), local)
+    # The study as the CLI runs it: the same summary and min-distance quantiles.
+    a = ex.validity(trials=500, seed=7, ray=True, columns=True)
+    b = ex.validity(trials=500, seed=7, columns=True)
+    assert a["summary"] == b["summary"] and a["min_distance"] == b["min_distance"]
+    np.testing.assert_array_equal(a["columns"]["min_distance"], b["columns"]["min_distance"])
+
+
+def test_a_killed_task_is_retried_and_no_trial_is_lost_or_doubled(ray_local, tmp_path):
+    marker = str(tmp_path / "killed")
+
+    def dies_once(scenario, options, first, count):
+        if first > 0 and not os.path.exists(marker):
+            open(marker, "w").close()
+            os._exit(1)  # the worker process dies mid-task
+        return scale._validity_range(scenario, options, first, count)
+
+    scn = _validity_scenario()
+    out = scale.validity_study(scn, 300, seed=2, tasks=3, fn=dies_once)
+    assert os.path.exists(marker)  # a task did die
+    _assert_same_study(out, _core.validity_study(scn, 300, seed=2))
+    assert out["summary"]["trials"] == 300
+
+
+def test_cli_validity_on_ray_prints_the_local_table(ray_local, capsys):
+    from safemerge.cli import main
+
+    def table(argv):
+        main(argv)
+        return [line for line in capsys.readouterr().out.splitlines() if "total" not in line]
+
+    argv = ["experiment", "validity", "--trials", "300", "--seed", "1", "--out", ""]
+    assert table(argv + ["--ray"]) == table(argv)
+
+
+@pytest.fixture(scope="module")
+def rllib_run(ray_local, tmp_path_factory):
+    """RLlib PPO, 2 iterations of 2 env runners x 4 envs x 64 steps (train_rllib)."""
+    from training.train_rllib import train
+
+    out = tmp_path_factory.mktemp("rllib")
+    result = train(timesteps=513, num_env_runners=2, num_envs_per_runner=4, rollout_fragment_length=64, seed=0, out=out, progress_bar=False, threads=1)
+    return out, result
+
+
+def test_rllib_ppo_samples_the_rust_vector_env_and_reports_safety(rllib_run):
+    from safemerge.rllib import SAFETY_METRICS
+
+    out, result = rllib_run
+    config = json.loads((out / "config.json").read_text())
+    assert config["iterations"] == 2
+    assert config["num_timesteps"] == result["num_timesteps"] == 2 * 2 * 4 * 64
+    assert set(config["safety"]) == set(SAFETY_METRICS)
+    for k in ("safety/collision_rate", "safety/violation_rate", "safety/success_rate", "safety/filter_active_share"):
+        assert 0.0 <= config["safety"][k] <= 1.0, k
+    assert config["safety"]["safety/mean_cost"] >= 0.0
+    t = config["timings"]
+    assert 0.0 < t["sample_s"] < t["wall_s"] and 0.0 < t["learn_s"] < t["wall_s"]
+    assert config["versions"]["ray"] == ray.__version__
+    assert config["env_kwargs"]["filter"] == "adaptive"
+    assert (out / "checkpoint").is_dir()
+
+
+def test_an_rllib_checkpoint_is_evaluated_beside_the_baselines(rllib_run, tmp_path):
+    from training.evaluate import evaluate
+    from training.ray_eval import ray_rows
+
+    out, _ = rllib_run
+    rows = evaluate(["constant"], [str(out / "checkpoint")], ["adaptive", "none"], episodes=12, out=tmp_path)
+    assert [(r["policy"], r["filter"]) for r in rows] == [
+        ("constant", "adaptive"), ("constant", "none"), ("rllib_ppo_adaptive", "adaptive"), ("rllib_ppo_adaptive", "none"),
+    ]
+    assert all(0.0 <= r["collision_rate"] <= 1.0 for r in rows)
+    assert (tmp_path / "eval.csv").read_text().count("rllib_ppo_adaptive") == 2
+    # The same matrix split into Ray tasks, the random policy included: the same rows, bit for bit.
+    specs, names = ["random", "gap", str(out)], ["random", "gap", "rllib_ppo_adaptive"]
+    local = evaluate(specs[:2], [specs[2]], ["adaptive", "none"], episodes=12)
+    assert ray_rows(specs, names, ["adaptive", "none"], episodes=12, seed=10_000, tasks=3, progress=False) == local

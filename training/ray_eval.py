@@ -1,0 +1,49 @@
+"""training/evaluate.py --ray: each cell's episodes split into ranges, one Ray task per range.
+
+Env i of a cell starts from seed + i whatever range it runs in; the random policy draws the rows
+of its range from the whole batch's stream (`random_policy(window=...)`), and every outcome is
+per episode (`run_episodes`), concatenated in range order before the metrics are taken. So the
+table is bit-identical to the local run whatever the split. A model path must be readable by the
+workers (one machine, or a shared file system).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional, Sequence
+
+import numpy as np
+
+from safemerge import scale
+from training.evaluate import cell_metrics, run_episodes
+from training.policies import make_policy
+
+
+def episodes_range(spec: str, filter_mode: str, episodes: int, seed: int, scenario: str, first: int, count: int) -> dict:
+    """Episodes first..first + count of a cell of `episodes` (a Ray task)."""
+    policy = make_policy(spec, seed, scenario, window=(episodes, first, count))
+    return run_episodes(policy, filter_mode, count, seed + first, scenario)
+
+
+def ray_rows(specs: Sequence[str], names: Sequence[str], filters: Sequence[str], episodes: int, seed: int, scenario: str = "random", tasks: Optional[int] = None, progress: bool = True) -> list[dict]:
+    """The evaluation matrix on Ray (connect first): the rows of `evaluate`, bit for bit."""
+    from safemerge.experiments.studies import _Progress
+
+    specs = [str(Path(s).resolve()) if Path(s).exists() else s for s in specs]
+    cells = [(s, n, f) for s, n in zip(specs, names) for f in filters]
+    ranges = scale.split(episodes, tasks or max(1, scale.default_tasks(episodes * len(cells)) // len(cells)))
+    calls = [(s, f, episodes, seed, scenario, first, count) for s, _, f in cells for first, count in ranges]
+    bar = _Progress(episodes * len(cells), "evaluate") if progress else None
+    try:
+        # The workers import `training` from a copy Ray ships (it is not part of the wheel).
+        package = {"py_modules": [str(Path(__file__).resolve().parent)]}
+        parts = scale.run_tasks(episodes_range, calls, progress=bar, weights=[c[-1] for c in calls], runtime_env=package)
+    finally:
+        if bar is not None:
+            bar.close()
+    rows = []
+    for k, (_, name, f) in enumerate(cells):
+        cell = parts[k * len(ranges) : (k + 1) * len(ranges)]
+        joined = {key: np.concatenate([p[key] for p in cell]) for key in cell[0]}
+        rows.append(cell_metrics(name, f, joined, scenario))
+    return rows
