@@ -40,7 +40,9 @@ def ray_local():
     assert not ray.is_initialized()
     tmp = tempfile.mkdtemp(prefix="ray", dir="/tmp")  # short: Ray's socket paths must fit 107 bytes
     sys.path.insert(0, str(ROOT))
-    ray.init(num_cpus=2, _temp_dir=tmp, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    from training.ray_eval import RUNTIME_ENV  # what `training/evaluate.py --ray` connects with
+
+    ray.init(num_cpus=2, _temp_dir=tmp, runtime_env=RUNTIME_ENV, include_dashboard=False, log_to_driver=False, configure_logging=False)
     try:
         yield
     finally:
@@ -54,8 +56,8 @@ def ray_local():
         assert not left, f"Ray processes left behind: {left}"
 
 
-def _validity_scenario():
-    return ex.studies.scenario("validity", filter={"mode": "adaptive"})
+def _validity_scenario(mode="adaptive"):
+    return ex.studies.scenario("validity", filter={"mode": mode, "chance": "exact", "infeasible": "least_violation"})
 
 
 def _assert_same_study(a: dict, b: dict) -> None:
@@ -81,7 +83,7 @@ def test_split_covers_the_range_once():
 
 
 def test_summaries_merge_like_the_whole_study():
-    scn = _validity_scenario()
+    scn = _validity_scenario("none")
     whole = _core.validity_study(scn, 90, seed=4)["summary"]
     parts = [_core.validity_study(scn, n, seed=4, first=f)["summary"] for f, n in [(0, 31), (31, 1), (32, 58)]]
     assert scale.merge_summaries(parts) == whole
@@ -148,7 +150,8 @@ def test_cli_validity_on_ray_prints_the_local_table(ray_local, capsys):
 
     def table(argv):
         main(argv)
-        return [line for line in capsys.readouterr().out.splitlines() if "total" not in line]
+        # Every line but the timings (the last column of a row, the total).
+        return [line.rsplit("|", 2)[0] for line in capsys.readouterr().out.splitlines() if "total" not in line]
 
     argv = ["experiment", "validity", "--trials", "300", "--seed", "1", "--out", ""]
     assert table(argv + ["--ray"]) == table(argv)
@@ -160,7 +163,7 @@ def rllib_run(ray_local, tmp_path_factory):
     from training.train_rllib import train
 
     out = tmp_path_factory.mktemp("rllib")
-    result = train(timesteps=513, num_env_runners=2, num_envs_per_runner=4, rollout_fragment_length=64, seed=0, out=out, progress_bar=False, threads=1)
+    result = train(timesteps=1024, num_env_runners=2, num_envs_per_runner=4, rollout_fragment_length=64, seed=0, out=out, progress_bar=False, threads=1)
     return out, result
 
 
@@ -170,11 +173,16 @@ def test_rllib_ppo_samples_the_rust_vector_env_and_reports_safety(rllib_run):
     out, result = rllib_run
     config = json.loads((out / "config.json").read_text())
     assert config["iterations"] == 2
-    assert config["num_timesteps"] == result["num_timesteps"] == 2 * 2 * 4 * 64
+    # Each runner samples at least 64 steps x 4 envs a call and fewer than 4 steps more (RLlib's
+    # SingleAgentEnvRunner.sample contract): 2 iterations x 2 runners.
+    assert config["num_timesteps"] == result["num_timesteps"]
+    assert 2 * 2 * 4 * 64 <= config["num_timesteps"] <= 2 * 2 * (4 * 64 + 3)
     assert set(config["safety"]) == set(SAFETY_METRICS)
     for k in ("safety/collision_rate", "safety/violation_rate", "safety/success_rate", "safety/filter_active_share"):
         assert 0.0 <= config["safety"][k] <= 1.0, k
     assert config["safety"]["safety/mean_cost"] >= 0.0
+    # A collision (5 m) is below R_safe (8 m): no more collisions than violating episodes.
+    assert config["safety"]["safety/collision_rate"] <= config["safety"]["safety/violation_rate"]
     t = config["timings"]
     assert 0.0 < t["sample_s"] < t["wall_s"] and 0.0 < t["learn_s"] < t["wall_s"]
     assert config["versions"]["ray"] == ray.__version__
@@ -196,4 +204,5 @@ def test_an_rllib_checkpoint_is_evaluated_beside_the_baselines(rllib_run, tmp_pa
     # The same matrix split into Ray tasks, the random policy included: the same rows, bit for bit.
     specs, names = ["random", "gap", str(out)], ["random", "gap", "rllib_ppo_adaptive"]
     local = evaluate(specs[:2], [specs[2]], ["adaptive", "none"], episodes=12)
-    assert ray_rows(specs, names, ["adaptive", "none"], episodes=12, seed=10_000, tasks=3, progress=False) == local
+    split = ray_rows(specs, names, ["adaptive", "none"], episodes=12, seed=10_000, tasks=3, progress=False)
+    assert json.dumps(split) == json.dumps(local)  # NaN (no success) compares equal as text

@@ -254,8 +254,9 @@ def main(argv=None) -> int:
     try:
         if args.ray is not None:
             from safemerge.scale import connect
+            from training.ray_eval import RUNTIME_ENV
 
-            connect(args.ray or None)
+            connect(args.ray or None, runtime_env=RUNTIME_ENV)
         rows = evaluate(args.policies, args.models, args.filters, args.episodes, args.seed, args.out, args.example, args.scenario, ray=args.ray is not None)
     except (ValueError, ConnectionError) as e:
         p.error(str(e))

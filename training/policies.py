@@ -183,6 +183,25 @@ def gap_policy(
     return Policy("gap", act)
 
 
+#: Rows of every forward pass of a trained network (the batch is padded to a multiple of it).
+NET_ROWS = 256
+
+
+def fixed_batches(act: Callable[[np.ndarray], np.ndarray], rows: int = NET_ROWS) -> Callable[[np.ndarray], np.ndarray]:
+    """`act` run on blocks of exactly `rows` observations (the last one zero-padded): a network's
+    matrix products pick their kernels by batch size, which moves the last bits of the actions
+    (measured: 7 of 12 rows differ between one batch of 12 and 12 batches of 1). With one block
+    shape, row i's action does not depend on the batch around it, so an evaluation split into
+    ranges (--ray) acts as the whole batch does."""
+
+    def blocked(obs: np.ndarray) -> np.ndarray:
+        n = len(obs)
+        padded = np.concatenate([obs, np.zeros((-n % rows, *obs.shape[1:]), obs.dtype)])
+        return np.concatenate([act(padded[i : i + rows]) for i in range(0, len(padded), rows)])[:n]
+
+    return blocked
+
+
 def load_model(path: str | Path) -> Policy:
     """A trained SB3 model (PPO or SAC) acting deterministically; reads `config.json` beside it.
     An RLlib run folder (training/train_rllib.py) loads through training/rllib_policy.py."""
@@ -202,7 +221,7 @@ def load_model(path: str | Path) -> Policy:
     model = load_sb3(path)
     # Everything the model was trained with but the filter mode, which the evaluation varies.
     kept = {k: v for k, v in config["env_kwargs"].items() if k not in ("filter", "action") and v is not None}
-    return Policy(config["name"], lambda obs: model.predict(obs, deterministic=True)[0], config["action"], kept)
+    return Policy(config["name"], fixed_batches(lambda obs: model.predict(obs, deterministic=True)[0]), config["action"], kept)
 
 
 @functools.lru_cache(maxsize=None)

@@ -18,6 +18,10 @@ from safemerge import scale
 from training.evaluate import cell_metrics, run_episodes
 from training.policies import make_policy
 
+#: The job's runtime_env (`scale.connect(..., runtime_env=RUNTIME_ENV)`): the workers import
+#: `training` from a copy Ray ships to them (it is not part of the wheel).
+RUNTIME_ENV = {"py_modules": [str(Path(__file__).resolve().parent)]}
+
 
 def episodes_range(spec: str, filter_mode: str, episodes: int, seed: int, scenario: str, first: int, count: int) -> dict:
     """Episodes first..first + count of a cell of `episodes` (a Ray task)."""
@@ -26,7 +30,7 @@ def episodes_range(spec: str, filter_mode: str, episodes: int, seed: int, scenar
 
 
 def ray_rows(specs: Sequence[str], names: Sequence[str], filters: Sequence[str], episodes: int, seed: int, scenario: str = "random", tasks: Optional[int] = None, progress: bool = True) -> list[dict]:
-    """The evaluation matrix on Ray (connect first): the rows of `evaluate`, bit for bit."""
+    """The evaluation matrix on Ray (connect first, with RUNTIME_ENV): the rows of `evaluate`, bit for bit."""
     from safemerge.experiments.studies import _Progress
 
     specs = [str(Path(s).resolve()) if Path(s).exists() else s for s in specs]
@@ -35,9 +39,7 @@ def ray_rows(specs: Sequence[str], names: Sequence[str], filters: Sequence[str],
     calls = [(s, f, episodes, seed, scenario, first, count) for s, _, f in cells for first, count in ranges]
     bar = _Progress(episodes * len(cells), "evaluate") if progress else None
     try:
-        # The workers import `training` from a copy Ray ships (it is not part of the wheel).
-        package = {"py_modules": [str(Path(__file__).resolve().parent)]}
-        parts = scale.run_tasks(episodes_range, calls, progress=bar, weights=[c[-1] for c in calls], runtime_env=package)
+        parts = scale.run_tasks(episodes_range, calls, progress=bar, weights=[c[-1] for c in calls])
     finally:
         if bar is not None:
             bar.close()

@@ -12,7 +12,7 @@ from typing import Optional
 
 import numpy as np
 
-from training.policies import Policy
+from training.policies import Policy, fixed_batches
 
 
 def run_folder(path: str | Path) -> Optional[Path]:
@@ -51,4 +51,4 @@ def load_rllib(path: str | Path) -> Policy:
         return np.clip(action.numpy(), -1.0, 1.0).astype(np.float32)
 
     kept = {k: v for k, v in config["env_kwargs"].items() if k not in ("filter", "action") and v is not None}
-    return Policy(config["name"], act, config["action"], kept)
+    return Policy(config["name"], fixed_batches(act), config["action"], kept)
