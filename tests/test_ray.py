@@ -191,18 +191,21 @@ def test_rllib_ppo_samples_the_rust_vector_env_and_reports_safety(rllib_run):
 
 
 def test_an_rllib_checkpoint_is_evaluated_beside_the_baselines(rllib_run, tmp_path):
-    from training.evaluate import evaluate
+    from training import evaluate
     from training.ray_eval import ray_rows
 
     out, _ = rllib_run
-    rows = evaluate(["constant"], [str(out / "checkpoint")], ["adaptive", "none"], episodes=12, out=tmp_path)
+    argv = ["--policies", "constant", "--models", str(out / "checkpoint"), "--filters", "adaptive", "none", "--episodes", "12"]
+    assert evaluate.main(argv + ["--out", str(tmp_path), "--ray"]) == 0
+    rows = json.loads((tmp_path / "eval.json").read_text())
     assert [(r["policy"], r["filter"]) for r in rows] == [
         ("constant", "adaptive"), ("constant", "none"), ("rllib_ppo_adaptive", "adaptive"), ("rllib_ppo_adaptive", "none"),
     ]
     assert all(0.0 <= r["collision_rate"] <= 1.0 for r in rows)
-    assert (tmp_path / "eval.csv").read_text().count("rllib_ppo_adaptive") == 2
-    # The same matrix split into Ray tasks, the random policy included: the same rows, bit for bit.
+    local = evaluate.evaluate(["constant"], [str(out / "checkpoint")], ["adaptive", "none"], episodes=12)
+    assert json.dumps(rows) == json.dumps([{k: None if v != v else v for k, v in r.items()} for r in local])  # NaN -> null
+    # Split into uneven ranges, the random policy included: the same rows, bit for bit.
     specs, names = ["random", "gap", str(out)], ["random", "gap", "rllib_ppo_adaptive"]
-    local = evaluate(specs[:2], [specs[2]], ["adaptive", "none"], episodes=12)
-    split = ray_rows(specs, names, ["adaptive", "none"], episodes=12, seed=10_000, tasks=3, progress=False)
+    local = evaluate.evaluate(specs[:2], [specs[2]], ["adaptive", "none"], episodes=12)
+    split = ray_rows(specs, names, ["adaptive", "none"], episodes=12, seed=10_000, tasks=5, progress=False)
     assert json.dumps(split) == json.dumps(local)  # NaN (no success) compares equal as text

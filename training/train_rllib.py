@@ -138,7 +138,10 @@ def train(
         built.stop()
 
     sample_s, learn_s = phases.values()
-    timings = {"wall_s": wall, "sample_s": sample_s, "learn_s": learn_s, "other_s": wall - sample_s - learn_s, "steps_per_s": steps / wall}
+    timings = {
+        "wall_s": wall, "sample_s": sample_s, "learn_s": learn_s, "other_s": wall - sample_s - learn_s,
+        "steps_per_s": steps / wall, "sample_steps_per_s": steps / sample_s,
+    }
     safety = {k: float(result[ENV_RUNNER_RESULTS][k]) for k in SAFETY_METRICS if k in result[ENV_RUNNER_RESULTS]}
     record = {
         "name": f"rllib_{algo}_{filter}" + (f"_a{alpha:g}" if alpha is not None else "") + ("" if action == "accel" else f"_{action}"),
@@ -172,10 +175,11 @@ def train(
 
 
 def format_timings(t: dict) -> str:
-    """'wall 61.2 s = sampling 20.1 s (33%) + learning 38.0 s (62%) + other 3.1 s, 1634 steps/s'."""
+    """'wall 61.2 s = sampling 20.1 s (33%) + learning 38.0 s (62%) + other 3.1 s, 1634 steps/s (sampling 4975 env-steps/s)'."""
     return (
         f"wall {t['wall_s']:.1f} s = sampling {t['sample_s']:.1f} s ({t['sample_s'] / t['wall_s']:.0%}) + "
-        f"learning {t['learn_s']:.1f} s ({t['learn_s'] / t['wall_s']:.0%}) + other {t['other_s']:.1f} s, {t['steps_per_s']:.0f} steps/s"
+        f"learning {t['learn_s']:.1f} s ({t['learn_s'] / t['wall_s']:.0%}) + other {t['other_s']:.1f} s, "
+        f"{t['steps_per_s']:.0f} steps/s (sampling {t['sample_steps_per_s']:.0f} env-steps/s)"
     )
 
 

@@ -11,8 +11,8 @@ pub mod validity;
 
 pub use trace::{run_trace, TraceConfig};
 pub use validity::{
-    run_validity, run_validity_range, summarize, validity_trace, validity_trial, TrialStats, ValidityConfig,
-    ValiditySummary,
+    run_validity, run_validity_range, summarize, validity_trace, validity_trial, TrialStats,
+    ValidityConfig, ValiditySummary,
 };
 
 /// SplitMix64: a fast bijective mixer (Steele et al. 2014), used to derive per-trial seeds.

@@ -255,11 +255,7 @@ pub fn run_validity_range(
 ) -> Result<Vec<TrialStats>> {
     cfg.validate()?;
     if first.checked_add(trials as u64).is_none() {
-        return Err(Error::param(
-            "first",
-            first,
-            "first + trials <= 2^64 - 1",
-        ));
+        return Err(Error::param("first", first, "first + trials <= 2^64 - 1"));
     }
     // Build once to surface configuration errors before going parallel.
     let proto = Simulator::new(cfg.scenario.clone(), 0)?;
