@@ -92,6 +92,22 @@ def test_summaries_merge_like_the_whole_study():
         scale.merge_summaries([{"mean_x": 0.5}, {"mean_x": 0.25}])
 
 
+def test_each_step_of_a_chunked_episode_is_counted_once():
+    from ray.rllib.env.single_agent_episode import SingleAgentEpisode
+
+    from safemerge.rllib import episode_step_infos
+
+    steps = [{"cost": float(t)} for t in range(4)]
+    first = SingleAgentEpisode()
+    first.add_env_reset(observation=np.zeros(2), infos={})
+    for info in steps[:3]:
+        first.add_env_step(observation=np.zeros(2), action=0, reward=0.0, infos=info)
+    second = first.cut()  # as RLlib cuts an episode at the end of a rollout
+    second.add_env_step(observation=np.zeros(2), action=0, reward=0.0, infos=steps[3], terminated=True)
+    assert episode_step_infos(first) == steps[:3]
+    assert episode_step_infos(second, [first]) == steps
+
+
 def test_unknown_env_keyword_in_env_config_is_named():
     from safemerge.rllib import check_env_config, ppo_config
 

@@ -49,19 +49,20 @@ def check_env_config(name: str, env_config: Optional[dict]) -> dict:
     return env_config
 
 
-def _episode_infos(episode, prev_chunks) -> list:
+def episode_step_infos(episode, prev_chunks=None) -> list:
+    """The info of every step of an episode, over all its chunks, each once. A chunk's infos are
+    its initial one (the reset's, or the last of the chunk before it) and one per step."""
     infos = []
     for chunk in [*(prev_chunks or []), episode]:
-        infos.extend(chunk.get_infos())
-    # The first info is the reset's (empty); every step's info has the step's outcome.
-    return [i for i in infos if "cost" in i]
+        infos.extend(chunk.get_infos()[1:])
+    return infos
 
 
 class SafetyMetrics(RLlibCallback):
     """Adds SAFETY_METRICS to the env runners' metrics, from the env's per-step info."""
 
     def on_episode_end(self, *, episode, prev_episode_chunks=None, env_runner=None, metrics_logger=None, **kwargs) -> None:
-        infos = _episode_infos(episode, prev_episode_chunks)
+        infos = episode_step_infos(episode, prev_episode_chunks)
         if not infos or metrics_logger is None:
             return
         window = getattr(getattr(env_runner, "config", None), "metrics_num_episodes_for_smoothing", 100)
