@@ -129,6 +129,15 @@ def test_unreachable_ray_address_fails_fast_with_a_clear_message():
         scale.connect("nohost")  # no port
 
 
+def test_ray_is_refused_for_experiments_that_do_not_split(capsys):
+    from safemerge.cli import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["experiment", "alpha", "--ray", "--out", ""])
+    assert e.value.code == 2 and "--ray" in capsys.readouterr().err
+    assert not ray.is_initialized()
+
+
 # ---------------------------------------------------------------------------------------------
 # On a local Ray
 
