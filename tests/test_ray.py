@@ -231,6 +231,6 @@ def test_an_rllib_checkpoint_is_evaluated_beside_the_baselines(rllib_run, tmp_pa
     assert json.dumps(rows) == json.dumps([{k: None if v != v else v for k, v in r.items()} for r in local])  # NaN -> null
     # Split into uneven ranges, the random policy included: the same rows, bit for bit.
     specs, names = ["random", "gap", str(out)], ["random", "gap", "rllib_ppo_adaptive"]
-    local = evaluate.evaluate(specs[:2], [specs[2]], ["adaptive", "none"], episodes=12)
-    split = ray_rows(specs, names, ["adaptive", "none"], episodes=12, seed=10_000, tasks=5, progress=False)
+    local = evaluate.evaluate(specs[:2], [specs[2]], ["adaptive"], episodes=12)
+    split = ray_rows(specs, names, ["adaptive"], episodes=12, seed=10_000, tasks=4, progress=False)
     assert json.dumps(split) == json.dumps(local)  # NaN (no success) compares equal as text

@@ -257,7 +257,7 @@ def main(argv=None) -> int:
             from training.ray_eval import RUNTIME_ENV
 
             connect(args.ray or None, runtime_env=RUNTIME_ENV)
-        rows = evaluate(args.policies, args.models, args.filters, args.episodes, args.seed, args.out, args.example, args.scenario, ray=args.ray is not None)
+        rows = evaluate(args.policies, args.models, args.filters, args.episodes, args.seed, args.out, args.example, args.scenario, args.ray is not None)
     except (ValueError, ConnectionError) as e:
         p.error(str(e))
     print(format_table(rows))
