@@ -74,10 +74,15 @@ class Policy:
         return self.act(np.asarray(obs, dtype=np.float32))
 
 
-def random_policy(seed: int = 0) -> Policy:
-    """Uniform actions in [-1, 1], reproducible from `seed`."""
+def random_policy(seed: int = 0, window: Optional[tuple[int, int, int]] = None) -> Policy:
+    """Uniform actions in [-1, 1], reproducible from `seed`. With `window` = (n, first, count),
+    the rows first..first + count of the actions for n envs: a range of a batch split apart
+    (training/evaluate.py --ray) acts as it does inside the whole batch."""
     rng = np.random.default_rng(seed)
-    return Policy("random", lambda obs: rng.uniform(-1.0, 1.0, (len(obs), 1)).astype(np.float32))
+    if window is None:
+        return Policy("random", lambda obs: rng.uniform(-1.0, 1.0, (len(obs), 1)).astype(np.float32))
+    n, first, count = window
+    return Policy("random", lambda obs: rng.uniform(-1.0, 1.0, (n, 1)).astype(np.float32)[first : first + count])
 
 
 def constant_policy(scales: Scales) -> Policy:
@@ -177,8 +182,32 @@ def gap_policy(
     return Policy("gap", act)
 
 
+#: Rows of every forward pass of a trained network (the batch is padded to a multiple of it).
+NET_ROWS = 256
+
+
+def fixed_batches(act: Callable[[np.ndarray], np.ndarray], rows: int = NET_ROWS) -> Callable[[np.ndarray], np.ndarray]:
+    """`act` run on blocks of exactly `rows` observations (the last one zero-padded): a network's
+    matrix products pick their kernels by batch size, which moves the last bits of the actions
+    (measured: 7 of 12 rows differ between one batch of 12 and 12 batches of 1). With one block
+    shape, row i's action does not depend on the batch around it, so an evaluation split into
+    ranges (--ray) acts as the whole batch does."""
+
+    def blocked(obs: np.ndarray) -> np.ndarray:
+        n = len(obs)
+        padded = np.concatenate([obs, np.zeros((-n % rows, *obs.shape[1:]), obs.dtype)])
+        return np.concatenate([act(padded[i : i + rows]) for i in range(0, len(padded), rows)])[:n]
+
+    return blocked
+
+
 def load_model(path: str | Path) -> Policy:
-    """A trained SB3 model (PPO or SAC) acting deterministically; reads `config.json` beside it."""
+    """A trained SB3 model (PPO or SAC) acting deterministically; reads `config.json` beside it.
+    An RLlib run folder (training/train_rllib.py) loads through training/rllib_policy.py."""
+    from training.rllib_policy import load_rllib, run_folder
+
+    if run_folder(path) is not None:
+        return load_rllib(path)
     path = Path(path)
     if path.is_dir():
         path = path / "model.zip"
@@ -189,7 +218,7 @@ def load_model(path: str | Path) -> Policy:
     model, config, kept = load_run(path)
     # Everything the model was trained with but the filter mode, which the evaluation varies.
     action = kept.pop("action", "accel")
-    return Policy(config["name"], lambda obs: model.predict(obs, deterministic=True)[0], action, kept)
+    return Policy(config["name"], fixed_batches(lambda obs: model.predict(obs, deterministic=True)[0]), action, kept)
 
 
 @functools.lru_cache(maxsize=None)
@@ -198,10 +227,11 @@ def _load_model_once(path: str) -> Policy:
     return load_model(path)
 
 
-def make_policy(spec: str, seed: int = 0, scenario: Union[str, dict] = "random") -> Policy:
-    """A baseline by name (random, constant, gap) for `scenario`, or a trained model by path."""
+def make_policy(spec: str, seed: int = 0, scenario: Union[str, dict] = "random", window: Optional[tuple[int, int, int]] = None) -> Policy:
+    """A baseline by name (random, constant, gap) for `scenario`, or a trained model by path
+    (SB3 or RLlib). `window`: see `random_policy` (the other policies act on each row alone)."""
     if spec == "random":
-        return random_policy(seed)
+        return random_policy(seed, window)
     if spec == "constant":
         return constant_policy(Scales.of(scenario))
     if spec == "gap":

@@ -11,7 +11,7 @@ from ._registration import ENV_IDS
 
 #: Errors found past argparse that are the user's (a scenario, a model file, an existing output,
 #: a missing extra): one line on stderr and exit status 2, as argparse does for a bad flag.
-USAGE_ERRORS = (ValueError, *PREFLIGHT_ERRORS)
+USAGE_ERRORS = (ValueError, ConnectionError, *PREFLIGHT_ERRORS)
 
 
 class HelpFormatter(argparse.RawDescriptionHelpFormatter):
@@ -134,6 +134,10 @@ def main(argv=None) -> int:
     e.add_argument("--mode", default="adaptive", choices=[*_core.FILTER_MODES, "all"], help="validity: filter mode")
     e.add_argument("--alpha-range", type=float, nargs=2, default=None, metavar=("LO", "HI"), help="validity: range of the nominal alpha (default: 0.1 1.0)")
     e.add_argument("--sample", type=_count, default=60, help="validity: trials drawn in the figure")
+    e.add_argument(
+        "--ray", nargs="?", const="", default=None, metavar="ADDRESS",
+        help="validity: run the trials as Ray tasks, bit-identical to a local run (ADDRESS: a cluster, e.g. auto or host:6379; none: $RAY_ADDRESS or a local Ray)",
+    )
     e.set_defaults(func=experiment_main)
 
     args = p.parse_args(argv)

@@ -71,7 +71,7 @@ def _run_validity(args) -> None:
     studies, panels = [], []
     for m in modes:
         for c in chances:
-            r = validity(trials, args.seed, chance=c, mode=m, alpha_range=ar, progress=trials >= 20_000, columns=len(modes) * len(chances) == 1)
+            r = validity(trials, args.seed, chance=c, mode=m, alpha_range=ar, progress=trials >= 20_000 or getattr(args, "ray", None) is not None, columns=len(modes) * len(chances) == 1, ray=getattr(args, "ray", None) is not None)
             studies.append(r)
             if args.out:
                 panels.append((r, validity_traces(min(args.sample, trials), args.seed, chance=c, mode=m, alpha_range=ar)))
@@ -168,10 +168,16 @@ def main(args) -> int:
     Before any work: matplotlib must be installed when figures are asked for, and no figure in
     --out may exist unless `args.force`."""
     which = list(EXPERIMENTS) if args.name == "all" else [args.name]
+    if getattr(args, "ray", None) is not None and which != ["validity"]:
+        raise ValueError(f"invalid value for `--ray`: it runs the validity study, not {args.name!r}")
     if args.out:
         require_extra("matplotlib", "plot", "safemerge experiment (its figures; --out '' writes none)")
         refuse_overwrite([Path(args.out) / f for name in which for f in FIGURES[name](args)], getattr(args, "force", False))
         Path(args.out).mkdir(parents=True, exist_ok=True)
+    if getattr(args, "ray", None) is not None:
+        from ..scale import connect
+
+        connect(args.ray or None)
     t0 = time.perf_counter()
     for name in which:
         EXPERIMENTS[name](args)
