@@ -17,6 +17,7 @@ from ._core import (
     __version__,
     load_scenario,
     scenario_names,
+    serve,
 )
 from ._config import core_configs
 from ._registration import ENV_IDS, register_envs
@@ -34,4 +35,5 @@ __all__ = [
     "core_configs",
     "load_scenario",
     "scenario_names",
+    "serve",
 ]

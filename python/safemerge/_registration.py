@@ -25,8 +25,8 @@ def register_envs() -> None:
             continue
         gym.register(
             id=env_id,
-            entry_point="safemerge.envs:SafeMergeEnv",
-            vector_entry_point="safemerge.envs:SafeMergeVectorEnv",
+            entry_point="safemerge.remote:make_env",  # server=... gives the remote env
+            vector_entry_point="safemerge.remote:make_vector_env",
             max_episode_steps=int(_core.load_scenario(scenario)["steps"]),
             kwargs={"scenario": scenario},
         )

@@ -40,6 +40,20 @@ def _bench(args) -> int:
     return bench_main(args)
 
 
+def _serve(args) -> int:
+    import signal
+
+    def _terminate(signum, frame):  # SIGTERM stops the server as Ctrl-C does
+        raise SystemExit(0)
+
+    signal.signal(signal.SIGTERM, _terminate)
+    try:
+        _core.serve(args.host, args.port, max_worlds=args.max_worlds, max_num_envs=args.max_num_envs, max_message_bytes=args.max_message_bytes)
+    except KeyboardInterrupt:
+        pass
+    return 0
+
+
 def _count(text: str) -> int:
     """An argparse type: an int >= 0."""
     n = int(text)
@@ -77,6 +91,14 @@ def main(argv=None) -> int:
         help="filter modes of the vector-env rows (default: adaptive backup none)",
     )
     b.set_defaults(func=_bench)
+
+    s = sub.add_parser("serve", help="serve the env over gRPC (dm_env_rpc v1) until Ctrl-C or SIGTERM")
+    s.add_argument("--host", default="127.0.0.1", help="address to bind (default: loopback only)")
+    s.add_argument("--port", type=_count, default=50051, help="port (0: a free one; the address is printed)")
+    s.add_argument("--max-worlds", type=int, default=None, help="worlds alive at once (default 64)")
+    s.add_argument("--max-num-envs", type=int, default=None, help="envs in one world (default 8192)")
+    s.add_argument("--max-message-bytes", type=int, default=None, help="largest message (default 16 MiB)")
+    s.set_defaults(func=_serve)
 
     e = sub.add_parser("experiment", help="reproduce an experiment of the paper's Section IV: print its tables, write its figures")
     e.add_argument("name", choices=[*EXPERIMENTS, "all"])

@@ -6,6 +6,7 @@ mod convert;
 mod env;
 mod error;
 mod filter;
+mod serve;
 mod sim;
 mod study;
 
@@ -18,6 +19,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     env::register(m)?;
     batch::register(m)?;
     study::register(m)?;
+    serve::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }
