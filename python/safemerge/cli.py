@@ -46,6 +46,10 @@ def _serve(args) -> int:
     def _terminate(signum, frame):  # SIGTERM stops the server as Ctrl-C does
         raise SystemExit(0)
 
+    if args.bench:
+        from .bench_server import main as bench_main
+
+        return bench_main(args)
     signal.signal(signal.SIGTERM, _terminate)
     try:
         _core.serve(args.host, args.port, max_worlds=args.max_worlds, max_num_envs=args.max_num_envs, max_message_bytes=args.max_message_bytes)
@@ -98,6 +102,9 @@ def main(argv=None) -> int:
     s.add_argument("--max-worlds", type=int, default=None, help="worlds alive at once (default 64)")
     s.add_argument("--max-num-envs", type=int, default=None, help="envs in one world (default 8192)")
     s.add_argument("--max-message-bytes", type=int, default=None, help="largest message (default 16 MiB)")
+    s.add_argument("--bench", action="store_true", help="measure instead: round trips and throughput against a server on a free port, beside the in-process env and a Python echo server")
+    s.add_argument("--bench-rounds", type=int, default=5, help="--bench: interleaved rounds (the table gives medians)")
+    s.add_argument("--bench-seconds", type=float, default=0.5, help="--bench: time per row and round")
     s.set_defaults(func=_serve)
 
     e = sub.add_parser("experiment", help="reproduce an experiment of the paper's Section IV: print its tables, write its figures")

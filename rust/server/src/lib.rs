@@ -193,13 +193,20 @@ pub fn run(
             }
         };
         let signals = config.handle_signals;
-        let shutdown = async move {
-            tokio::select! {
-                _ = polled => {}
-                _ = async { if signals { signalled().await } else { std::future::pending().await } } => {}
-            }
-        };
-        serve(listener, registry, shutdown).await
+        let (tx, mut rx) = tokio::sync::watch::channel(false);
+        let serving = serve(listener, registry, async move {
+            let _ = rx.wait_for(|stop| *stop).await;
+        });
+        tokio::pin!(serving);
+        tokio::select! {
+            r = &mut serving => return r,
+            _ = polled => {}
+            _ = async { if signals { signalled().await } else { std::future::pending().await } } => {}
+        }
+        // Stop accepting; streams in flight get a moment, then connections are cut.
+        let _ = tx.send(true);
+        let _ = tokio::time::timeout(Duration::from_millis(500), serving).await;
+        Ok(())
     })?;
     // Connections still open are dropped with the runtime (their worlds with them).
     rt.shutdown_timeout(Duration::from_secs(1));

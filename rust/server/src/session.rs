@@ -232,3 +232,155 @@ impl Drop for Session {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::proto::{Settings, StepRequest};
+    use crate::tensor;
+    use crate::world::{ACTION, OBSERVATION, RESET, REWARD};
+
+    fn registry(max_worlds: usize) -> Arc<Registry> {
+        Arc::new(Registry::new(Limits {
+            max_worlds,
+            ..Limits::default()
+        }))
+    }
+
+    fn send(s: &mut Session, r: Request) -> Result<Response, Status> {
+        match s.handle(EnvironmentRequest { payload: Some(r) }).payload {
+            Some(Response::Error(e)) => Err(e),
+            Some(p) => Ok(p),
+            None => panic!("a response without payload"),
+        }
+    }
+
+    use crate::proto::Status;
+
+    fn create(s: &mut Session, settings: Settings) -> Result<String, Status> {
+        match send(s, Request::CreateWorld(proto::CreateWorldRequest { settings }))? {
+            Response::CreateWorld(c) => Ok(c.world_name),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    fn join(s: &mut Session, name: &str) -> Result<proto::ActionObservationSpecs, Status> {
+        match send(
+            s,
+            Request::JoinWorld(proto::JoinWorldRequest {
+                world_name: name.into(),
+                settings: Settings::new(),
+            }),
+        )? {
+            Response::JoinWorld(j) => Ok(j.specs.unwrap()),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    fn step(s: &mut Session, a: Option<Vec<f64>>, n: usize) -> Result<proto::StepResponse, Status> {
+        let actions = a
+            .map(|a| HashMap::from([(ACTION, tensor::doubles(&[n, 1], a))]))
+            .unwrap_or_default();
+        match send(
+            s,
+            Request::Step(StepRequest {
+                actions,
+                requested_observations: vec![OBSERVATION, REWARD, RESET],
+            }),
+        )? {
+            Response::Step(r) => Ok(r),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    fn setting(name: &str, t: proto::Tensor) -> Settings {
+        Settings::from([(name.to_string(), t)])
+    }
+
+    #[test]
+    fn no_settings_is_one_default_env_and_steps_match_the_core() {
+        let reg = registry(4);
+        let mut s = Session::new(reg.clone());
+        let name = create(&mut s, Settings::new()).unwrap();
+        let specs = join(&mut s, &name).unwrap();
+        assert_eq!(specs.actions[&ACTION].shape, vec![1, 1]);
+        // The reference: the core's batch env of SafeMerge-v0 (scenario "random"), seed 0.
+        let (over, cfg) = safemerge_core::Keywords::default().configs().unwrap();
+        let mut scn = safemerge_core::Scenario::named("random").unwrap();
+        scn.override_filter(&over).unwrap();
+        let mut reference =
+            safemerge_core::BatchEnv::new(1, scn, cfg, 0, safemerge_core::Autoreset::NextStep)
+                .unwrap();
+        let mut buf = reference.buffers();
+        reference.reset(Some(0), &mut buf.obs).unwrap();
+        let first = step(&mut s, None, 1).unwrap();
+        assert_eq!(first.observations[&OBSERVATION], tensor::floats(&[1, buf.obs.len()], buf.obs.clone()));
+        assert_eq!(first.observations[&RESET], tensor::bools(&[1], vec![true]));
+        for k in 0..50 {
+            let a = vec![(k as f64 / 10.0).sin()];
+            reference.step(&a, buf.out()).unwrap();
+            let r = step(&mut s, Some(a), 1).unwrap();
+            assert_eq!(r.observations[&OBSERVATION], tensor::floats(&[1, buf.obs.len()], buf.obs.clone()));
+            assert_eq!(r.observations[&REWARD], tensor::doubles(&[1], buf.reward.clone()));
+        }
+    }
+
+    #[test]
+    fn bad_requests_get_errors_and_change_nothing() {
+        let reg = registry(1);
+        let mut s = Session::new(reg.clone());
+        let e = create(&mut s, setting("fitler", tensor::int64s(&[], vec![1]))).unwrap_err();
+        assert!(e.message.contains("unknown setting `fitler`"), "{}", e.message);
+        let e = create(&mut s, setting("num_envs", tensor::int64s(&[], vec![0]))).unwrap_err();
+        assert!(e.message.contains("`num_envs`: 0"), "{}", e.message);
+        let e = create(&mut s, setting("alpha", tensor::doubles(&[], vec![f64::NAN]))).unwrap_err();
+        assert!(e.message.contains("`alpha`"), "{}", e.message);
+        assert_eq!(reg.world_count(), 0);
+        let e = join(&mut s, "nowhere").unwrap_err();
+        assert_eq!(e.code, Code::NotFound as i32);
+        let e = step(&mut s, None, 1).unwrap_err();
+        assert!(e.message.contains("no world joined"), "{}", e.message);
+
+        let name = create(&mut s, setting("num_envs", tensor::int64s(&[], vec![2]))).unwrap();
+        let e = create(&mut s, Settings::new()).unwrap_err();
+        assert_eq!(e.code, Code::ResourceExhausted as i32);
+        join(&mut s, &name).unwrap();
+        let first = step(&mut s, Some(vec![0.0; 5]), 2).unwrap(); // ignored: a sequence start
+        let e = step(&mut s, Some(vec![0.0; 3]), 2).unwrap_err();
+        assert!(e.message.contains("3 elements"), "{}", e.message);
+        let e = step(&mut s, Some(vec![0.0, f64::INFINITY]), 2).unwrap_err();
+        assert!(e.message.contains("`action[1, 0]` = inf"), "{}", e.message);
+        // Nothing moved: the next good step is the first real one.
+        let ok = step(&mut s, Some(vec![0.0, 0.0]), 2).unwrap();
+        assert_ne!(ok.observations[&OBSERVATION], first.observations[&OBSERVATION]);
+        let e = send(
+            &mut s,
+            Request::DestroyWorld(proto::DestroyWorldRequest {
+                world_name: name.clone(),
+            }),
+        )
+        .unwrap_err();
+        assert!(e.message.contains("leave it first"), "{}", e.message);
+    }
+
+    #[test]
+    fn a_closed_connection_frees_its_worlds_only() {
+        let reg = registry(8);
+        let mut a = Session::new(reg.clone());
+        let mut b = Session::new(reg.clone());
+        let wa = create(&mut a, Settings::new()).unwrap();
+        let wb = create(&mut b, Settings::new()).unwrap();
+        join(&mut a, &wa).unwrap();
+        // One connection per world at a time.
+        let e = join(&mut b, &wa).unwrap_err();
+        assert!(e.message.contains("joined by another connection"), "{}", e.message);
+        assert_eq!(reg.world_count(), 2);
+        drop(a);
+        assert_eq!(reg.world_count(), 1);
+        join(&mut b, &wb).unwrap();
+        step(&mut b, None, 1).unwrap();
+        step(&mut b, Some(vec![0.5]), 1).unwrap();
+        drop(b);
+        assert_eq!(reg.world_count(), 0);
+    }
+}
