@@ -29,6 +29,40 @@ _OBS, _REWARD, _TERMINATED, _TRUNCATED, _RESET = "observation", "reward", "termi
 _NOT_INFO = {_OBS, _REWARD, "discount", _TERMINATED, _TRUNCATED, _RESET}
 
 
+# Packed repeated fields of fixed-size elements travel as raw little-endian bytes after a tag
+# (field 1, length-delimited) and a varint length: reading and writing those bytes directly
+# skips a Python-level loop over the elements (dm_env_rpc's tensor_utils does the general case).
+_RAW = {"floats": np.dtype("<f4"), "doubles": np.dtype("<f8"), "bools": np.dtype("u1")}
+
+
+def _varint(n: int) -> bytes:
+    out = bytearray()
+    while True:
+        out.append((n & 0x7F) | (0x80 if n > 0x7F else 0))
+        n >>= 7
+        if not n:
+            return bytes(out)
+
+
+def _unpack(t, tensor_utils) -> np.ndarray:
+    kind = t.WhichOneof("payload")
+    if kind not in _RAW:
+        return tensor_utils.unpack_tensor(t)
+    raw = getattr(t, kind).SerializeToString()
+    start = 1
+    while raw and raw[start] & 0x80:  # skip the varint length
+        start += 1
+    values = np.frombuffer(raw, _RAW[kind], offset=start + 1 if raw else 0)
+    values = values.astype(np.bool_) if kind == "bools" else values.astype(values.dtype.newbyteorder("="))
+    return values.reshape(tuple(t.shape))
+
+
+def _pack_doubles(t, values: np.ndarray) -> None:
+    data = np.ascontiguousarray(values, dtype="<f8").tobytes()
+    t.doubles.MergeFromString(b"\x0a" + _varint(len(data)) + data)
+    t.shape.extend(values.shape)
+
+
 def _seed_from(rng: np.random.Generator) -> int:
     return int(rng.integers(0, 2**63 - 1))
 
@@ -100,12 +134,10 @@ class _World:
         pb = self._pb
         req = pb.StepRequest(requested_observations=uids)
         if actions is not None:
-            t = req.actions[_ACTION]
-            t.doubles.array.extend(actions.ravel())
-            t.shape.extend(actions.shape)
+            _pack_doubles(req.actions[_ACTION], actions)
         resp = self.send(req)
-        unpack = self._tensors.unpack_tensor
-        return {self.names[uid]: unpack(t) for uid, t in resp.observations.items()}
+        tu = self._tensors
+        return {self.names[uid]: _unpack(t, tu) for uid, t in resp.observations.items()}
 
     def close(self):
         # Closing the connection ends the stream; the server frees the world with it.

@@ -55,7 +55,11 @@ fn serve(
                 let _ = out.flush();
             },
             // Python runs its signal handlers here (this is the thread that called serve).
-            || Python::with_gil(|py| py.check_signals()).map_err(|e| raised = Some(e)).is_err(),
+            || {
+                Python::with_gil(|py| py.check_signals())
+                    .map_err(|e| raised = Some(e))
+                    .is_err()
+            },
         )
     });
     if let Some(e) = raised {

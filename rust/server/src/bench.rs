@@ -77,7 +77,9 @@ pub fn time_steps(addr: &str, num_envs: usize, warmup: usize, steps: usize) -> R
         let mut step = async || {
             k += 1;
             // A varying action in [-1, 1].
-            let a: Vec<f64> = (0..size).map(|i| (((k + i) % 21) as f64 - 10.0) / 10.0).collect();
+            let a: Vec<f64> = (0..size)
+                .map(|i| (((k + i) % 21) as f64 - 10.0) / 10.0)
+                .collect();
             let req = proto::StepRequest {
                 actions: HashMap::from([(ACTION, tensor::doubles(&act_shape, a))]),
                 requested_observations: requested.clone(),
@@ -92,7 +94,6 @@ pub fn time_steps(addr: &str, num_envs: usize, warmup: usize, steps: usize) -> R
             step().await?;
         }
         let per_step = t0.elapsed().as_secs_f64() / steps.max(1) as f64;
-        drop(step);
         call(Request::LeaveWorld(proto::LeaveWorldRequest {})).await?;
         call(Request::DestroyWorld(proto::DestroyWorldRequest {
             world_name: c.world_name,

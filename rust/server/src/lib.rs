@@ -169,8 +169,11 @@ pub fn run(
     on_bound: impl FnOnce(SocketAddr),
     mut stop: impl FnMut() -> bool,
 ) -> Result<(), String> {
+    // One async worker: a round trip then never waits for the OS to wake a second thread
+    // (41 µs against 51 µs with two, BENCHMARKS.md); big worlds step in rayon's pool and hand
+    // the worker off meanwhile (`BLOCKING_ENVS`).
     let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
+        .worker_threads(1)
         .thread_name("safemerge-server")
         .enable_all()
         .build()

@@ -26,8 +26,9 @@ fn parse(args: &[String]) -> Result<Config, String> {
         match flag.as_str() {
             "--host" => c.host = value.clone(),
             "--port" => {
-                c.port = u16::try_from(num("port")?)
-                    .map_err(|_| format!("invalid value for --port: {value} (expected 0..=65535)"))?
+                c.port = u16::try_from(num("port")?).map_err(|_| {
+                    format!("invalid value for --port: {value} (expected 0..=65535)")
+                })?
             }
             "--max-worlds" => c.limits.max_worlds = num("an int >= 1")?,
             "--max-num-envs" => c.limits.max_num_envs = num("an int >= 1")?,

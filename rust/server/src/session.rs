@@ -119,7 +119,10 @@ impl Session {
                 })
             }
             Request::ResetWorld(r) => {
-                self.registry.get(&r.world_name)?.lock().reset(&r.settings)?;
+                self.registry
+                    .get(&r.world_name)?
+                    .lock()
+                    .reset(&r.settings)?;
                 Response::ResetWorld(proto::ResetWorldResponse {})
             }
             Request::LeaveWorld(_) => {
@@ -141,7 +144,10 @@ impl Session {
 
     fn joined(&self) -> Result<&Arc<Slot>, RpcError> {
         self.joined.as_ref().map(|(_, s)| s).ok_or_else(|| {
-            RpcError::new(Code::FailedPrecondition, "no world joined: send join_world first")
+            RpcError::new(
+                Code::FailedPrecondition,
+                "no world joined: send join_world first",
+            )
         })
     }
 
@@ -155,7 +161,10 @@ impl Session {
         }
         // Built outside the registry's lock: a large world takes a while.
         let world = World::create(settings, &self.registry.limits)?;
-        let name = format!("world-{}", self.registry.next.fetch_add(1, Ordering::Relaxed));
+        let name = format!(
+            "world-{}",
+            self.registry.next.fetch_add(1, Ordering::Relaxed)
+        );
         let mut map = self.registry.map();
         if map.len() >= max {
             return Err(RpcError::new(
@@ -210,7 +219,11 @@ impl Session {
             .ok_or_else(|| RpcError::new(Code::NotFound, format!("no world named {name:?}")))?;
         let mine = self.joined.as_ref().is_some_and(|(n, _)| n == name);
         if slot.joined.load(Ordering::Acquire) {
-            let who = if mine { "this connection" } else { "a connection" };
+            let who = if mine {
+                "this connection"
+            } else {
+                "a connection"
+            };
             return Err(RpcError::new(
                 Code::FailedPrecondition,
                 format!("world {name:?} is joined by {who}: leave it first"),
@@ -258,7 +271,10 @@ mod tests {
     use crate::proto::Status;
 
     fn create(s: &mut Session, settings: Settings) -> Result<String, Status> {
-        match send(s, Request::CreateWorld(proto::CreateWorldRequest { settings }))? {
+        match send(
+            s,
+            Request::CreateWorld(proto::CreateWorldRequest { settings }),
+        )? {
             Response::CreateWorld(c) => Ok(c.world_name),
             other => panic!("{other:?}"),
         }
@@ -314,14 +330,23 @@ mod tests {
         let mut buf = reference.buffers();
         reference.reset(Some(0), &mut buf.obs).unwrap();
         let first = step(&mut s, None, 1).unwrap();
-        assert_eq!(first.observations[&OBSERVATION], tensor::floats(&[1, buf.obs.len()], buf.obs.clone()));
+        assert_eq!(
+            first.observations[&OBSERVATION],
+            tensor::floats(&[1, buf.obs.len()], buf.obs.clone())
+        );
         assert_eq!(first.observations[&RESET], tensor::bools(&[1], vec![true]));
         for k in 0..50 {
             let a = vec![(k as f64 / 10.0).sin()];
             reference.step(&a, buf.out()).unwrap();
             let r = step(&mut s, Some(a), 1).unwrap();
-            assert_eq!(r.observations[&OBSERVATION], tensor::floats(&[1, buf.obs.len()], buf.obs.clone()));
-            assert_eq!(r.observations[&REWARD], tensor::doubles(&[1], buf.reward.clone()));
+            assert_eq!(
+                r.observations[&OBSERVATION],
+                tensor::floats(&[1, buf.obs.len()], buf.obs.clone())
+            );
+            assert_eq!(
+                r.observations[&REWARD],
+                tensor::doubles(&[1], buf.reward.clone())
+            );
         }
     }
 
@@ -330,10 +355,18 @@ mod tests {
         let reg = registry(1);
         let mut s = Session::new(reg.clone());
         let e = create(&mut s, setting("fitler", tensor::int64s(&[], vec![1]))).unwrap_err();
-        assert!(e.message.contains("unknown setting `fitler`"), "{}", e.message);
+        assert!(
+            e.message.contains("unknown setting `fitler`"),
+            "{}",
+            e.message
+        );
         let e = create(&mut s, setting("num_envs", tensor::int64s(&[], vec![0]))).unwrap_err();
         assert!(e.message.contains("`num_envs`: 0"), "{}", e.message);
-        let e = create(&mut s, setting("alpha", tensor::doubles(&[], vec![f64::NAN]))).unwrap_err();
+        let e = create(
+            &mut s,
+            setting("alpha", tensor::doubles(&[], vec![f64::NAN])),
+        )
+        .unwrap_err();
         assert!(e.message.contains("`alpha`"), "{}", e.message);
         assert_eq!(reg.world_count(), 0);
         let e = join(&mut s, "nowhere").unwrap_err();
@@ -352,7 +385,10 @@ mod tests {
         assert!(e.message.contains("`action[1, 0]` = inf"), "{}", e.message);
         // Nothing moved: the next good step is the first real one.
         let ok = step(&mut s, Some(vec![0.0, 0.0]), 2).unwrap();
-        assert_ne!(ok.observations[&OBSERVATION], first.observations[&OBSERVATION]);
+        assert_ne!(
+            ok.observations[&OBSERVATION],
+            first.observations[&OBSERVATION]
+        );
         let e = send(
             &mut s,
             Request::DestroyWorld(proto::DestroyWorldRequest {
@@ -373,7 +409,11 @@ mod tests {
         join(&mut a, &wa).unwrap();
         // One connection per world at a time.
         let e = join(&mut b, &wa).unwrap_err();
-        assert!(e.message.contains("joined by another connection"), "{}", e.message);
+        assert!(
+            e.message.contains("joined by another connection"),
+            "{}",
+            e.message
+        );
         assert_eq!(reg.world_count(), 2);
         drop(a);
         assert_eq!(reg.world_count(), 1);

@@ -56,7 +56,7 @@ pub fn resolve_shape(name: &str, t: &Tensor) -> Result<(Vec<usize>, bool), RpcEr
         .map(|&d| d as usize)
         .product();
     let shape: Vec<usize> = if negatives == 1 {
-        if known == 0 || len % known != 0 {
+        if known == 0 || !len.is_multiple_of(known) {
             return Err(RpcError::invalid(format!(
                 "`{name}`: a payload of {len} elements does not fit shape {:?}",
                 t.shape
@@ -113,7 +113,10 @@ pub fn action_values(
         values.clone()
     };
     let cols = want.last().copied().unwrap_or(1).max(1);
-    if let Some(k) = out.iter().position(|a| !(a.is_finite() && lo <= *a && *a <= hi)) {
+    if let Some(k) = out
+        .iter()
+        .position(|a| !(a.is_finite() && lo <= *a && *a <= hi))
+    {
         let what = if out[k].is_finite() {
             format!("outside the action's bounds [{lo}, {hi}]")
         } else {
@@ -136,7 +139,11 @@ pub fn setting_value(name: &str, t: &Tensor) -> Result<toml::Value, RpcError> {
     let (shape, broadcast) = resolve_shape(name, t)?;
     let ints = |xs: Vec<i64>| xs.into_iter().map(V::Integer).collect::<Vec<_>>();
     let list: Vec<V> = match &t.payload {
-        None => return Err(RpcError::invalid(format!("`{name}`: the tensor has no payload"))),
+        None => {
+            return Err(RpcError::invalid(format!(
+                "`{name}`: the tensor has no payload"
+            )))
+        }
         Some(Payload::Floats(a)) => a.array.iter().map(|&x| V::Float(x.into())).collect(),
         Some(Payload::Doubles(a)) => a.array.iter().map(|&x| V::Float(x)).collect(),
         Some(Payload::Int8s(a)) => ints(a.array.iter().map(|&b| b as i8 as i64).collect()),
@@ -193,7 +200,12 @@ fn tensor(shape: &[usize], payload: Payload) -> Tensor {
 }
 
 /// A spec of `dtype` and `shape`, with scalar bounds when given.
-pub fn spec(name: &str, dtype: DataType, shape: &[usize], bounds: Option<(f64, f64)>) -> TensorSpec {
+pub fn spec(
+    name: &str,
+    dtype: DataType,
+    shape: &[usize],
+    bounds: Option<(f64, f64)>,
+) -> TensorSpec {
     let bound = |x: f64| {
         let payload = match dtype {
             DataType::Float => SpecPayload::Floats(array::Floats {
@@ -236,28 +248,51 @@ mod tests {
             vec![0.5; 6]
         );
         let t = doubles_tensor(vec![0.0; 6], vec![-1, -1]);
-        assert!(resolve_shape("a", &t).unwrap_err().message.contains("more than one"));
+        assert!(resolve_shape("a", &t)
+            .unwrap_err()
+            .message
+            .contains("more than one"));
         let t = doubles_tensor(vec![0.0; 5], vec![3, 2]);
-        assert!(resolve_shape("a", &t).unwrap_err().message.contains("5 elements"));
+        assert!(resolve_shape("a", &t)
+            .unwrap_err()
+            .message
+            .contains("5 elements"));
     }
 
     #[test]
     fn actions_name_the_bad_element() {
         let t = doubles_tensor(vec![0.0, 0.1, f64::NAN, 0.0], vec![2, 2]);
         let e = action_values("action", &t, &[2, 2], (-1.0, 1.0)).unwrap_err();
-        assert!(e.message.contains("`action[1, 0]` = NaN is not a finite number"), "{}", e.message);
+        assert!(
+            e.message
+                .contains("`action[1, 0]` = NaN is not a finite number"),
+            "{}",
+            e.message
+        );
         let t = doubles_tensor(vec![0.0, 1.5], vec![2, 1]);
         let e = action_values("action", &t, &[2, 1], (-1.0, 1.0)).unwrap_err();
-        assert!(e.message.contains("`action[1, 0]` = 1.5 is outside"), "{}", e.message);
+        assert!(
+            e.message.contains("`action[1, 0]` = 1.5 is outside"),
+            "{}",
+            e.message
+        );
         let t = doubles_tensor(vec![0.0, 0.0], vec![2, 1, 1]);
         let e = action_values("action", &t, &[2, 1], (-1.0, 1.0)).unwrap_err();
-        assert!(e.message.contains("shape [2, 1, 1], expected [2, 1]"), "{}", e.message);
+        assert!(
+            e.message.contains("shape [2, 1, 1], expected [2, 1]"),
+            "{}",
+            e.message
+        );
         let t = Tensor {
             payload: Some(Payload::Floats(array::Floats { array: vec![0.0] })),
             shape: vec![1, 1],
         };
         let e = action_values("action", &t, &[1, 1], (-1.0, 1.0)).unwrap_err();
-        assert!(e.message.contains("dtype float, expected double"), "{}", e.message);
+        assert!(
+            e.message.contains("dtype float, expected double"),
+            "{}",
+            e.message
+        );
     }
 
     #[test]

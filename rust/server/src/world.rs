@@ -140,7 +140,8 @@ impl World {
                 if let Some(toml::Value::Table(t)) = t.get("reward") {
                     reward.extend(t.clone());
                 }
-            } else if FILTER_KEYWORDS.contains(&name.as_str()) || ENV_KEYWORDS.contains(&name.as_str())
+            } else if FILTER_KEYWORDS.contains(&name.as_str())
+                || ENV_KEYWORDS.contains(&name.as_str())
             {
                 keywords.insert(name.clone(), v);
             } else {
@@ -253,7 +254,11 @@ impl World {
                     let list = v
                         .as_array()
                         .filter(|a| a.len() == n)
-                        .and_then(|a| a.iter().map(toml::Value::as_bool).collect::<Option<Vec<_>>>())
+                        .and_then(|a| {
+                            a.iter()
+                                .map(toml::Value::as_bool)
+                                .collect::<Option<Vec<_>>>()
+                        })
                         .ok_or_else(|| setting_err(name, &v, &format!("{n} bools")))?;
                     mask = Some(list);
                 }
@@ -301,7 +306,9 @@ impl World {
             if let Some(uid) = req.actions.keys().find(|&&u| u != ACTION) {
                 return Err(RpcError::new(
                     Code::NotFound,
-                    format!("unknown action uid {uid} (the one action is uid {ACTION}, \"action\")"),
+                    format!(
+                        "unknown action uid {uid} (the one action is uid {ACTION}, \"action\")"
+                    ),
                 ));
             }
             let t = req.actions.get(&ACTION).ok_or_else(|| {
@@ -343,19 +350,29 @@ impl World {
                 REWARD => tensor::doubles(&[n], b.reward.clone()),
                 DISCOUNT => tensor::doubles(
                     &[n],
-                    b.terminated.iter().map(|&t| if t { 0.0 } else { 1.0 }).collect(),
+                    b.terminated
+                        .iter()
+                        .map(|&t| if t { 0.0 } else { 1.0 })
+                        .collect(),
                 ),
                 TERMINATED => tensor::bools(&[n], b.terminated.clone()),
                 TRUNCATED => tensor::bools(&[n], b.truncated.clone()),
                 RESET => tensor::bools(&[n], b.reset_flag.clone()),
                 _ => {
                     let j = (uid - FIRST_INFO) as usize;
-                    let cols = columns.get_or_insert_with(|| info_columns(&b.info, self.info_kinds.len()));
+                    let cols =
+                        columns.get_or_insert_with(|| info_columns(&b.info, self.info_kinds.len()));
                     let col = std::mem::take(&mut cols[j]);
                     match self.info_kinds[j].1 {
-                        Value::F64(_) => tensor::doubles(&[n], col.into_iter().map(f64::from_bits).collect()),
-                        Value::Bool(_) => tensor::bools(&[n], col.into_iter().map(|x| x != 0).collect()),
-                        Value::Int(_) => tensor::int64s(&[n], col.into_iter().map(|x| x as i64).collect()),
+                        Value::F64(_) => {
+                            tensor::doubles(&[n], col.into_iter().map(f64::from_bits).collect())
+                        }
+                        Value::Bool(_) => {
+                            tensor::bools(&[n], col.into_iter().map(|x| x != 0).collect())
+                        }
+                        Value::Int(_) => {
+                            tensor::int64s(&[n], col.into_iter().map(|x| x as i64).collect())
+                        }
                     }
                 }
             };
@@ -387,15 +404,28 @@ fn specs_of(batch: &BatchEnv, info: &[(&'static str, Value)]) -> ActionObservati
     let n = batch.len();
     let actions = HashMap::from([(
         ACTION,
-        tensor::spec("action", D::Double, &[n, batch.action_dim()], Some((-1.0, 1.0))),
+        tensor::spec(
+            "action",
+            D::Double,
+            &[n, batch.action_dim()],
+            Some((-1.0, 1.0)),
+        ),
     )]);
     let mut obs: HashMap<u64, TensorSpec> = HashMap::from([
         (
             OBSERVATION,
-            tensor::spec("observation", D::Float, &[n, batch.obs_dim()], Some((-1.0, 1.0))),
+            tensor::spec(
+                "observation",
+                D::Float,
+                &[n, batch.obs_dim()],
+                Some((-1.0, 1.0)),
+            ),
         ),
         (REWARD, tensor::spec("reward", D::Double, &[n], None)),
-        (DISCOUNT, tensor::spec("discount", D::Double, &[n], Some((0.0, 1.0)))),
+        (
+            DISCOUNT,
+            tensor::spec("discount", D::Double, &[n], Some((0.0, 1.0))),
+        ),
         (TERMINATED, tensor::spec("terminated", D::Bool, &[n], None)),
         (TRUNCATED, tensor::spec("truncated", D::Bool, &[n], None)),
         (RESET, tensor::spec("reset", D::Bool, &[n], None)),
