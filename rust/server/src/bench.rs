@@ -23,6 +23,8 @@ pub fn time_steps(addr: &str, num_envs: usize, warmup: usize, steps: usize) -> R
         let channel = tonic::transport::Endpoint::from_shared(format!("http://{addr}"))
             .map_err(|e| format!("invalid address {addr:?}: {e}"))?
             .tcp_nodelay(true)
+            .initial_stream_window_size(crate::WINDOW)
+            .initial_connection_window_size(2 * crate::WINDOW)
             .connect()
             .await
             .map_err(|e| format!("cannot connect to {addr}: {e}"))?;

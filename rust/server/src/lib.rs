@@ -31,6 +31,9 @@ pub mod pb {
 /// that other connections keep being served meanwhile.
 const BLOCKING_ENVS: usize = 64;
 
+/// HTTP/2 flow-control window of a stream (bytes); connections get twice as much.
+pub const WINDOW: u32 = 8 << 20;
+
 /// The responses of one connection, computed as the client's requests arrive (no task of its
 /// own: the stream is polled by the connection). Dropped when the client goes away, and with it
 /// the session and the worlds it created.
@@ -132,7 +135,11 @@ pub async fn serve(
         .max_decoding_message_size(max)
         .max_encoding_message_size(max);
     let incoming = tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true));
+    // HTTP/2's default 64 KiB windows would cost a WINDOW_UPDATE round trip every 64 KiB of a
+    // large world's step response.
     tonic::transport::Server::builder()
+        .initial_stream_window_size(Some(WINDOW))
+        .initial_connection_window_size(Some(2 * WINDOW))
         .add_service(svc)
         .serve_with_incoming_shutdown(incoming, shutdown)
         .await
