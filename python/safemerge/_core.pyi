@@ -230,3 +230,20 @@ def trace(
     """`Simulator(scenario, seed=seed).rollout(u_nominal, steps, alpha_nominal, stop_at_end,
     stop_at_collision)`: the same dict."""
     ...
+
+# The dm_env_rpc server (rust/server; README, "Server")
+def serve(
+    host: str = "127.0.0.1",
+    port: int = 50051,
+    *,
+    max_worlds: Optional[int] = None,
+    max_num_envs: Optional[int] = None,
+    max_message_bytes: Optional[int] = None,
+) -> None:
+    """Serves dm_env_rpc v1 on host:port (0: a free port; the address is printed first) until
+    Ctrl-C (KeyboardInterrupt) or a signal whose Python handler raises. GIL released."""
+    ...
+def client_step_seconds(addr: str, num_envs: int = 1, warmup: int = 100, steps: int = 1000) -> float:
+    """Seconds per step round trip of the Rust client on a new world of num_envs envs at addr
+    (host:port), every observation requested (the benchmark's Rust row)."""
+    ...
