@@ -235,9 +235,6 @@ def test_single_env_is_bit_identical_and_passes_the_checker(server):
     rem = gym.make("SafeMerge-v0", server=server.addr, filter="adaptive")
     check_env(rem.unwrapped, skip_render_check=True)
     ref = gym.make("SafeMerge-v0", filter="adaptive")
-    rng = np.random.default_rng(3)
-    for env in (ref, rem):
-        env.action_space.seed(0)
     trajectories = []
     for env in (ref, rem):
         rng = np.random.default_rng(3)
