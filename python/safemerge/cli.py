@@ -50,6 +50,8 @@ def _serve(args) -> int:
         from .bench_server import main as bench_main
 
         return bench_main(args)
+    if args.port > 65535:
+        raise ValueError(f"invalid value for `--port`: {args.port} (expected 0..=65535)")
     signal.signal(signal.SIGTERM, _terminate)
     try:
         _core.serve(args.host, args.port, max_worlds=args.max_worlds, max_num_envs=args.max_num_envs, max_message_bytes=args.max_message_bytes)
