@@ -105,7 +105,7 @@ def _help(main_fn, argv, capsys) -> str:
     return capsys.readouterr().out
 
 
-@pytest.mark.parametrize("command", ["demo", "render", "bench", "experiment", "training.train", "training.evaluate", "training.main_job"])
+@pytest.mark.parametrize("command", ["demo", "render", "bench", "serve", "experiment", "training.train", "training.evaluate", "training.main_job"])
 def test_help_shows_every_options_default_and_choices(command, capsys, monkeypatch):
     if command.startswith("training."):
         pytest.importorskip("stable_baselines3")

@@ -1,4 +1,4 @@
-"""The `safemerge` command: demo, render, bench, experiment."""
+"""The `safemerge` command: demo, render, bench, serve, experiment."""
 
 from __future__ import annotations
 
@@ -71,6 +71,26 @@ def _bench(args) -> int:
     return bench_main(args)
 
 
+def _serve(args) -> int:
+    import signal
+
+    def _terminate(signum, frame):  # SIGTERM stops the server as Ctrl-C does
+        raise SystemExit(0)
+
+    if args.bench:
+        from .bench_server import main as bench_main
+
+        return bench_main(args)
+    if args.port > 65535:
+        raise ValueError(f"invalid value for `--port`: {args.port} (expected 0..=65535)")
+    signal.signal(signal.SIGTERM, _terminate)
+    try:
+        _core.serve(args.host, args.port, max_worlds=args.max_worlds, max_num_envs=args.max_num_envs, max_message_bytes=args.max_message_bytes)
+    except KeyboardInterrupt:
+        pass
+    return 0
+
+
 def _count(text: str) -> int:
     """An argparse type: an int >= 0."""
     n = int(text)
@@ -120,6 +140,17 @@ def main(argv=None) -> int:
     b.add_argument("--repeats", type=_positive, default=5, help="measurements per row; the median is reported")
     b.add_argument("--filters", nargs="+", default=["adaptive", "backup", "none"], choices=_core.FILTER_MODES, help="filter modes of the vector-env rows")
     b.set_defaults(func=_bench)
+
+    s = command("serve", "serve the env over gRPC (dm_env_rpc v1) until Ctrl-C or SIGTERM")
+    s.add_argument("--host", default="127.0.0.1", help="address to bind (default: 127.0.0.1, loopback only)")
+    s.add_argument("--port", type=_count, default=50051, help="port (0: a free one; the address is printed)")
+    s.add_argument("--max-worlds", type=int, default=None, help="worlds alive at once (default: 64)")
+    s.add_argument("--max-num-envs", type=int, default=None, help="envs in one world (default: 8192)")
+    s.add_argument("--max-message-bytes", type=int, default=None, help="largest message (default: 16 MiB)")
+    s.add_argument("--bench", action="store_true", help="measure instead: round trips and throughput against a server on a free port, beside the in-process env and a Python echo server")
+    s.add_argument("--bench-rounds", type=int, default=5, help="--bench: interleaved rounds (the table gives medians)")
+    s.add_argument("--bench-seconds", type=float, default=0.5, help="--bench: time per row and round")
+    s.set_defaults(func=_serve)
 
     e = command("experiment", "reproduce an experiment of the paper's Section IV: print its tables, write its figures")
     e.add_argument("name", choices=[*EXPERIMENTS, "all"], help="the experiment ('all' runs every one)")
