@@ -160,6 +160,7 @@ class BatchEnv:
     obs_dim: int
     action_dim: int
     max_episode_steps: int
+    info_keys: tuple[str, ...]
     def __init__(
         self,
         num_envs: int,
@@ -168,6 +169,7 @@ class BatchEnv:
         env: Optional[dict] = None,
         seed: int = 0,
         autoreset: str = "next_step",
+        info_keys: Optional[Sequence[str]] = None,
     ) -> None: ...
     def reset(self, seed: Optional[int] = None, mask: Optional[Sequence[bool]] = None) -> npt.NDArray[np.float32]: ...
     def reset_seeds(

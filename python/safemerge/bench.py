@@ -1,6 +1,11 @@
 """`safemerge bench`: throughput of the filter, the env and the vector env, with peers when installed.
 
-Each measurement runs for about `--seconds` and is repeated `--repeats` times; the median is printed.
+Every measurement is made first, then timed in rounds: each round runs every measurement once for
+about `--seconds` (the order rotates from round to round), so that all rows of one round share
+the machine's state. A row prints the median over `--repeats` rounds and the spread (min–max). A
+ratio is taken within each round and its median and spread printed the same way, so that an
+ordering claim ("A is faster than B") holds when a ratio's whole spread lies on one side of 1.
+Rows that compare envs at one N step the same actions (zeros: ū in the middle of its range).
 """
 
 from __future__ import annotations
@@ -8,93 +13,144 @@ from __future__ import annotations
 import platform
 import statistics
 import time
+from dataclasses import dataclass
+from typing import Callable, Optional
 
 import numpy as np
 
-
-def _rate(fn, units_per_call: int, seconds: float, repeats: int) -> float:
-    """Median units per second of `fn` over `repeats` runs of about `seconds` each."""
-    fn()  # warm up
-    rates = []
-    for _ in range(repeats):
-        calls, t0 = 0, time.perf_counter()
-        while True:
-            fn()
-            calls += 1
-            dt = time.perf_counter() - t0
-            if dt >= seconds:
-                break
-        rates.append(calls * units_per_call / dt)
-    return statistics.median(rates)
+SIZES = (1, 64, 1024, 4096)
+ENVPOOL_SIZES = (1, 64, 1024)
+# SafeMerge's step (the scenario's dt) in simulated seconds.
+SAFEMERGE_DT = 0.1
 
 
-def bench_filter(seconds: float, repeats: int, mode: str = "adaptive") -> float:
+@dataclass
+class Row:
+    """A measurement: `fn()` does `units` units of work (env-steps, filter calls)."""
+
+    label: str
+    fn: Callable[[], object]
+    units: int
+
+
+def _timed(fn: Callable[[], object], units: int, seconds: float) -> float:
+    """Units per second of `fn` over at least one call and about `seconds`."""
+    calls, t0 = 0, time.perf_counter()
+    while True:
+        fn()
+        calls += 1
+        dt = time.perf_counter() - t0
+        if dt >= seconds:
+            return calls * units / dt
+
+
+def run_rounds(rows: list[Row], seconds: float, repeats: int) -> dict[str, list[float]]:
+    """Rates of every row, `repeats` interleaved rounds (one warm-up call per row first)."""
+    for r in rows:
+        r.fn()
+    rates: dict[str, list[float]] = {r.label: [] for r in rows}
+    for k in range(repeats):
+        shift = k % len(rows)
+        for r in rows[shift:] + rows[:shift]:
+            rates[r.label].append(_timed(r.fn, r.units, seconds))
+    return rates
+
+
+def spread(xs: list[float]) -> tuple[float, float, float]:
+    """(median, min, max)."""
+    return statistics.median(xs), min(xs), max(xs)
+
+
+# --- The measurements: each returns what one call of its row does. -------------------------------
+
+
+def filter_row(mode: str = "adaptive") -> Row:
     import safemerge as sm
 
     flt = sm.SafetyFilter(mode=mode)
     ego_pos, ego_vel, ego_dir = np.array([0.0, 0.0]), np.array([20.0, 0.0]), np.array([1.0, 0.0])
     others_pos = np.array([[25.0, -3.0], [-30.0, -5.0], [60.0, 0.0]])
     others_vel = np.array([[18.0, 2.0], [22.0, 1.0], [20.0, 0.0]])
-    return _rate(lambda: flt.filter(ego_pos, ego_vel, ego_dir, others_pos, others_vel, 1.0), 1, seconds, repeats)
+    suffix = "" if mode == "adaptive" else f", mode {mode}"
+    return Row(f"filter calls/s (Python API, M=3){suffix}", lambda: flt.filter(ego_pos, ego_vel, ego_dir, others_pos, others_vel, 1.0), 1)
 
 
-def bench_env(seconds: float, repeats: int, env_id: str = "SafeMerge-v0", **kwargs) -> float:
-    import gymnasium as gym
-
-    env = gym.make(env_id, **kwargs)
-    env.reset(seed=0)
-    action = np.zeros(env.action_space.shape, dtype=np.float32)
-
+def _single_loop(env, action) -> Callable[[], None]:
     def run():
         for _ in range(100):
             _, _, term, trunc, _ = env.step(action)
             if term or trunc:
                 env.reset()
 
-    return _rate(run, 100, seconds, repeats)
+    return run
 
 
-def bench_vector(n: int, filter: str, seconds: float, repeats: int) -> float:
+def single_row(filter: str) -> Row:
+    import gymnasium as gym
+
+    env = gym.make("SafeMerge-v0", filter=filter)
+    env.reset(seed=0)
+    action = np.zeros(env.action_space.shape, dtype=np.float32)
+    return Row(f"SafeMerge-v0 single env steps/s (gymnasium.make), filter={filter}", _single_loop(env, action), 100)
+
+
+def vector_row(n: int, filter: str, info_keys: Optional[tuple[str, ...]] = None) -> Row:
     """The vector env users get: `gymnasium.make_vec` (the peer CartPoleVectorEnv is made the same way)."""
     import gymnasium as gym
 
-    env = gym.make_vec("SafeMerge-v0", num_envs=n, vectorization_mode="vector_entry_point", filter=filter)
+    kw = {} if info_keys is None else {"info_keys": info_keys}
+    env = gym.make_vec("SafeMerge-v0", num_envs=n, vectorization_mode="vector_entry_point", filter=filter, **kw)
     env.reset(seed=0)
     actions = np.zeros((n, 1), dtype=np.float32)
-    return _rate(lambda: env.step(actions), n, seconds, repeats)
+    label = f"vector env steps/s, N={n}, filter={filter}"
+    if info_keys is not None:
+        label = f"vector env, info_keys={','.join(info_keys)}: steps/s, N={n}, filter={filter}"
+    return Row(label, lambda: env.step(actions), n)
 
 
-def bench_core_batch(n: int, seconds: float, repeats: int) -> float:
-    """The Rust batch through the bindings alone, without the Gymnasium layer (info masks)."""
+def core_batch_row(n: int, filter: str) -> Row:
+    """The Rust batch through the bindings alone, without the Gymnasium layer (info masks), with
+    the vector env's actions (float32 zeros)."""
     import safemerge as sm
 
-    env = sm.BatchEnv(n, "random", {"mode": "adaptive"}, None, 0, "next_step")
+    env = sm.BatchEnv(n, "random", {"mode": filter}, None, 0, "next_step")
     env.reset(0)
-    actions = np.zeros((n, 1))
-    return _rate(lambda: env.step(actions), n, seconds, repeats)
+    actions = np.zeros((n, 1), dtype=np.float32)
+    return Row(f"core BatchEnv steps/s, N={n}, filter={filter} (no Gymnasium layer)", lambda: env.step(actions), n)
 
 
-def bench_cartpole(seconds: float, repeats: int) -> tuple[float, float]:
+def cartpole_rows() -> list[Row]:
     import gymnasium as gym
 
     env = gym.make("CartPole-v1")
     env.reset(seed=0)
-
-    def run():
-        for _ in range(100):
-            _, _, term, trunc, _ = env.step(0 if np.random.random() < 0.5 else 1)
-            if term or trunc:
-                env.reset()
-
-    single = _rate(run, 100, seconds, repeats)
     venv = gym.make_vec("CartPole-v1", num_envs=4096, vectorization_mode="vector_entry_point")
     venv.reset(seed=0)
     acts = np.zeros(4096, dtype=np.int64)
-    vec = _rate(lambda: venv.step(acts), 4096, seconds, repeats)
-    return single, vec
+    return [
+        Row("CartPole-v1 single env steps/s (peer)", _single_loop(env, 0), 100),
+        Row("CartPoleVectorEnv N=4096 steps/s (peer)", lambda: venv.step(acts), 4096),
+    ]
 
 
-def bench_highway(seconds: float, repeats: int) -> float | None:
+def envpool_rows() -> Optional[tuple[list[Row], float]]:
+    """EnvPool's C++ highway `Merge-v0` at each N (synchronous: batch_size = num_envs), with the
+    meta-action IDLE; and the simulated seconds of one of its steps (1 / policy_frequency)."""
+    try:
+        import envpool
+    except ImportError:
+        return None
+    rows, step_s = [], None
+    for n in ENVPOOL_SIZES:
+        env = envpool.make_gymnasium("Merge-v0", num_envs=n, seed=0)
+        step_s = 1.0 / env.spec.config.policy_frequency
+        env.reset()
+        idle = np.ones(n, dtype=np.int32)  # highway-env's DiscreteMetaAction: 1 = IDLE
+        rows.append(Row(f"EnvPool Merge-v0 steps/s, N={n} (peer)", lambda env=env, idle=idle: env.step(idle), n))
+    return rows, step_s
+
+
+def highway_row() -> Optional[Row]:
     try:
         import gymnasium as gym
         import highway_env  # noqa: F401
@@ -107,72 +163,116 @@ def bench_highway(seconds: float, repeats: int) -> float | None:
         warnings.simplefilter("ignore", DeprecationWarning)
         env = gym.make("merge-v0", config={"action": {"type": "ContinuousAction", "longitudinal": True, "lateral": False}})
     env.reset(seed=0)
+    action = np.zeros(env.action_space.shape, dtype=np.float32)
 
     def run():
-        _, _, term, trunc, _ = env.step(np.zeros(env.action_space.shape, dtype=np.float32))
+        _, _, term, trunc, _ = env.step(action)
         if term or trunc:
             env.reset()
 
-    return _rate(run, 1, seconds, repeats)
+    return Row("highway-env merge-v0 steps/s (peer; 1 s simulated per step)", run, 1)
 
 
-def bench_cvxpy(seconds: float, repeats: int) -> float | None:
+def cvxpy_row() -> Optional[Row]:
     try:
         import cvxpy as cp
     except ImportError:
         return None
-    # The same 1-D CBF-QP as bench_filter: minimize (a - u_bar)^2 s.t. bounds and A_m a <= b_m.
+    # The same 1-D CBF-QP as filter_row: minimize (a - u_bar)^2 s.t. bounds and A_m a <= b_m.
     a = cp.Variable()
     A = cp.Parameter(3)
     b = cp.Parameter(3)
     prob = cp.Problem(cp.Minimize(cp.square(a - 1.0)), [A * a <= b, a >= -5.0, a <= 3.0])
     A.value = np.array([-5.0, 6.0, -12.0])
     b.value = np.array([30.0, 40.0, 200.0])
-    return _rate(lambda: prob.solve(), 1, seconds, repeats)
+    return Row("cvxpy CBF-QP solves/s (peer, same 1-D QP)", lambda: prob.solve(), 1)
+
+
+# --- The command. ------------------------------------------------------------------------------
+
+
+def _fmt(x: float, fmt: str) -> str:
+    return format(x, fmt)
 
 
 def main(args) -> int:
     s, r = args.seconds, args.repeats
-    print(f"machine: {platform.processor() or platform.machine()}, python {platform.python_version()}; median of {r} runs of {s:.1f} s")
-    results: dict[str, float] = {}
-
-    def row(label: str, value: float, fmt: str = ",.0f") -> float:
-        results[label] = value
-        print(f"{label:<58} {value:>14{fmt}}", flush=True)
-        return value
-
     filters = list(dict.fromkeys(getattr(args, "filters", None) or ("adaptive", "backup", "none")))
-    f = row("filter calls/s (Python API, M=3)", bench_filter(s, r))
+    rows: list[Row] = [filter_row()]
     if "backup" in filters:
-        row("filter calls/s (Python API, M=3), mode backup", bench_filter(s, r, "backup"))
-    e = row("SafeMerge-v0 single env steps/s (gymnasium.make)", bench_env(s, r))
-    for filt in filters:
-        for n in (1, 64, 1024, 4096):
-            row(f"vector env steps/s, N={n}, filter={filt}", bench_vector(n, filt, s, r))
-    if {"adaptive", "backup"} <= set(filters):
-        row(
-            "ratio vector backup / adaptive (N=4096)",
-            results["vector env steps/s, N=4096, filter=backup"] / results["vector env steps/s, N=4096, filter=adaptive"],
-            ".2f",
-        )
-    row("core BatchEnv steps/s, N=4096 (no Gymnasium layer)", bench_core_batch(4096, s, r))
-    cp_single, cp_vec = bench_cartpole(s, r)
-    row("CartPole-v1 single env steps/s (peer)", cp_single)
-    row("CartPoleVectorEnv N=4096 steps/s (peer)", cp_vec)
-    row("ratio SafeMerge single / CartPole single", e / cp_single, ".2f")
-    for filt in filters:
-        row(f"ratio SafeMerge vector ({filt}) / CartPole vector (N=4096)", results[f"vector env steps/s, N=4096, filter={filt}"] / cp_vec, ".2f")
-    hw = bench_highway(s, r)
+        rows.append(filter_row("backup"))
+    rows += [single_row(f) for f in filters]
+    rows += [vector_row(n, f) for f in filters for n in SIZES]
+    rows += [core_batch_row(n, f) for f in filters for n in (1024, 4096)]
+    rows.append(vector_row(4096, filters[0], ("cost", "collision")))
+    rows += cartpole_rows()
+    skipped = []
+    ep = envpool_rows()
+    if ep is None:
+        skipped.append("envpool")
+    else:
+        rows += ep[0]
+    hw = highway_row()
+    skipped += ["highway-env"] if hw is None else []
+    rows += [hw] if hw is not None else []
+    cvx = cvxpy_row()
+    skipped += ["cvxpy"] if cvx is None else []
+    rows += [cvx] if cvx is not None else []
+
+    import os
+
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(
+        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cpus, load average {load:.2f}, "
+        f"python {platform.python_version()}; {r} interleaved rounds of {s:.2f} s per row: median (min-max)"
+    )
+    rates = run_rounds(rows, s, r)
+
+    def show(label: str, xs: list[float], fmt: str = ",.0f") -> None:
+        m, lo, hi = spread(xs)
+        print(f"| {label:<72} | {_fmt(m, fmt):>12} | {_fmt(lo, fmt)}-{_fmt(hi, fmt)} |", flush=True)
+
+    for row in rows:
+        show(row.label, rates[row.label])
+
+    def ratio(label: str, num: str, den: str, scale: float = 1.0, fmt: str = ".2f") -> None:
+        """The per-round ratio rates[num] / rates[den] (times `scale`)."""
+        if num in rates and den in rates:
+            show(label, [scale * a / b for a, b in zip(rates[num], rates[den])], fmt)
+
+    single = "SafeMerge-v0 single env steps/s (gymnasium.make), filter={}"
+    vec = "vector env steps/s, N={}, filter={}"
+    core = "core BatchEnv steps/s, N={}, filter={} (no Gymnasium layer)"
+    cp_single, cp_vec = "CartPole-v1 single env steps/s (peer)", "CartPoleVectorEnv N=4096 steps/s (peer)"
+    for f in filters:
+        ratio(f"ratio SafeMerge single ({f}) / CartPole single", single.format(f), cp_single)
+    for f in filters:
+        ratio(f"ratio SafeMerge vector ({f}) / CartPole vector (N=4096)", vec.format(4096, f), cp_vec)
+    ratio("ratio vector backup / adaptive (N=4096)", vec.format(4096, "backup"), vec.format(4096, "adaptive"))
+    for f in filters:
+        for n in (1024, 4096):
+            ratio(f"ratio vector env / core BatchEnv (N={n}, {f}; < 1: the Gymnasium layer's cost)", vec.format(n, f), core.format(n, f))
+    ratio(
+        f"ratio vector info_keys=cost,collision / all keys (N=4096, {filters[0]})",
+        f"vector env, info_keys=cost,collision: steps/s, N=4096, filter={filters[0]}",
+        vec.format(4096, filters[0]),
+    )
+    if ep is not None:
+        step_s = ep[1]
+        for f in filters:
+            for n in ENVPOOL_SIZES:
+                peer = f"EnvPool Merge-v0 steps/s, N={n} (peer)"
+                ratio(f"ratio per step, SafeMerge vector ({f}) / EnvPool Merge-v0 (N={n})", vec.format(n, f), peer, fmt=",.1f")
+                ratio(
+                    f"ratio per simulated second, SafeMerge vector ({f}) / EnvPool (N={n})",
+                    vec.format(n, f), peer, SAFEMERGE_DT / step_s, ",.1f",
+                )
     if hw is not None:
-        row("highway-env merge-v0 steps/s (peer; 1 s simulated per step)", hw, ",.1f")
-        row("ratio per simulated second, SafeMerge single / highway", e * 0.1 / hw, ",.1f")
-        row("ratio per step, SafeMerge single / highway", e / hw, ",.1f")
-    else:
-        print("highway-env not installed (pip install '.[bench]'): peer skipped")
-    cvx = bench_cvxpy(s, r)
+        f = filters[0]
+        ratio(f"ratio per simulated second, SafeMerge single ({f}) / highway", single.format(f), hw.label, SAFEMERGE_DT, ",.1f")
+        ratio(f"ratio per step, SafeMerge single ({f}) / highway", single.format(f), hw.label, fmt=",.1f")
     if cvx is not None:
-        row("cvxpy CBF-QP solves/s (peer, same 1-D QP)", cvx)
-        row("ratio safemerge filter / cvxpy", f / cvx, ",.1f")
-    else:
-        print("cvxpy not installed (pip install '.[bench]'): peer skipped")
+        ratio("ratio safemerge filter / cvxpy", rows[0].label, cvx.label, fmt=",.1f")
+    for name in skipped:
+        print(f"{name} not installed (pip install 'safemerge[bench]'): peer skipped")
     return 0

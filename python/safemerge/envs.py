@@ -110,8 +110,9 @@ _DOC = """
     `gymnasium.make_vec("SafeMerge-v0", num_envs=N, vectorization_mode="vector_entry_point")`
     returns a `SafeMergeVectorEnv` that steps all N envs in one call into Rust (rayon, GIL
     released), autoreset mode NEXT_STEP, `info` a dict of arrays (each key with a "_" + key mask).
-    Env i of a batch seeded with s is the single env seeded with s + i. For SB3:
-    `safemerge.sb3.make_vec_env(N)`.
+    `info_keys=("cost", "collision")` returns only those keys (default: all; an unknown name
+    raises `ValueError`). Env i of a batch seeded with s is the single env seeded with s + i. For
+    SB3: `safemerge.sb3.make_vec_env(N)` (it takes `info_keys=` too).
 
     ## Version History
 
@@ -262,6 +263,7 @@ class SafeMergeVectorEnv(VectorEnv):
         scenario: Union[str, dict, Any] = "random",
         render_mode: Optional[str] = None,
         max_episode_steps: Optional[int] = None,
+        info_keys: Optional[Sequence[str]] = None,
         **keywords: Any,
     ):
         if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
@@ -270,7 +272,8 @@ class SafeMergeVectorEnv(VectorEnv):
             raise ValueError(f"invalid value for `render_mode`: {render_mode!r} (expected 'rgb_array' or None)")
         if max_episode_steps is not None:
             scenario = _with_steps(scenario, max_episode_steps)
-        self._core = _core.BatchEnv(int(num_envs), scenario, *core_configs(**keywords), 0, "next_step")
+        self._core = _core.BatchEnv(int(num_envs), scenario, *core_configs(**keywords), 0, "next_step", info_keys)
+        self.info_keys = self._core.info_keys
         self.num_envs = int(num_envs)
         self.render_mode = render_mode
         self.single_action_space = spaces.Box(-1.0, 1.0, (self._core.action_dim,), np.float32)
@@ -313,11 +316,12 @@ class SafeMergeVectorEnv(VectorEnv):
             raise ResetNeeded("Cannot call env.step() before calling env.reset()")
         obs, reward, terminated, truncated, _final, was_reset, info = self._core.step(actions)
         # Gymnasium's vector info convention: every key has a "_key" mask of the envs it holds.
-        # Envs that were autoreset at this step carry no step information.
-        valid = ~was_reset
-        for key in list(info):
-            # One array per key: Gymnasium's vector wrappers update masks in place.
-            info["_" + key] = valid.copy()
+        # Envs that were autoreset at this step carry no step information. Gymnasium's vector
+        # wrappers update a mask in place, so each key gets its own: a row of one block.
+        masks = np.empty((len(self.info_keys), self.num_envs), dtype=np.bool_)
+        np.logical_not(was_reset, out=masks)
+        for key, mask in zip(self.info_keys, masks):
+            info["_" + key] = mask
         return obs, reward, terminated, truncated, info
 
     def render(self):

@@ -27,20 +27,25 @@ class SafeMergeVecEnv(VecEnv):
     The sub-envs live in Rust, not as Python objects: `get_attr` reads the attributes they share
     (`metadata`, `render_mode`, the spaces, `filter_config`, `env_kwargs`) or one set earlier with
     `set_attr` on that env; `env_method` runs `render`, `state` or `get_wrapper_attr` on each env
-    in `indices`. Anything else raises `AttributeError`."""
+    in `indices`. Anything else raises `AttributeError`. `info_keys=("cost", "collision")` puts
+    only those keys into each info dict (default: all); converting them costs time per env-step."""
 
     _SHARED = ("metadata", "render_mode", "observation_space", "action_space", "filter_config", "env_kwargs")
     # What each sub-env would report as its own `metadata` (VecVideoRecorder reads render_fps here).
     _SUB_METADATA = {"render_modes": ["rgb_array"], "render_fps": 10}
 
-    def __init__(self, n_envs: int, scenario: Any = "random", render_mode: Optional[str] = None, **kwargs: Any):
+    def __init__(
+        self, n_envs: int, scenario: Any = "random", render_mode: Optional[str] = None,
+        info_keys: Optional[Sequence[str]] = None, **kwargs: Any,
+    ):
         if not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
             raise ValueError(f"invalid value for `n_envs`: {n_envs!r} (expected an int >= 1)")
         if render_mode not in (None, "rgb_array"):
             # SB3 shows "human" itself from rgb_array frames: venv.render("human").
             raise ValueError(f"invalid value for `render_mode`: {render_mode!r} (expected 'rgb_array' or None)")
         f, e = core_configs(**kwargs)
-        self._core = _core.BatchEnv(int(n_envs), scenario, f, e, 0, "same_step")
+        self._core = _core.BatchEnv(int(n_envs), scenario, f, e, 0, "same_step", info_keys)
+        self.info_keys = self._core.info_keys
         self.env_kwargs = {"scenario": scenario, **kwargs}
         self.render_mode = render_mode
         obs_space = spaces.Box(-1.0, 1.0, (self._core.obs_dim,), np.float32)
@@ -78,8 +83,9 @@ class SafeMergeVecEnv(VecEnv):
         actions, self._actions = self._actions, None
         obs, reward, terminated, truncated, final_obs, ended, info = self._core.step(actions)
         dones = terminated | truncated
-        columns = {k: v.tolist() for k, v in info.items()}
-        infos = [{k: columns[k][i] for k in columns} for i in range(self.num_envs)]
+        # Python scalars, key by key (tolist converts a whole column at once), then one dict per env.
+        keys = list(info)
+        infos = [dict(zip(keys, row)) for row in zip(*(info[k].tolist() for k in keys))] if keys else [{} for _ in range(self.num_envs)]
         for i in np.flatnonzero(ended):
             infos[i]["terminal_observation"] = final_obs[i]
             infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])

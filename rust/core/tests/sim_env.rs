@@ -1,7 +1,9 @@
 //! Simulator, env and batch: determinism, batch/single equivalence, scenario errors.
 
+use proptest::prelude::*;
 use safemerge_core::{
-    Autoreset, BatchEnv, EnvConfig, Error, FilterMode, MergeEnv, Scenario, Simulator,
+    Autoreset, BatchEnv, EnvConfig, Error, Fields, FilterMode, MergeEnv, Scenario, Simulator,
+    StepInfo, Value,
 };
 
 #[test]
@@ -94,6 +96,180 @@ fn batch_env_i_is_the_single_env_seeded_seed_plus_i() {
         }
     }
     assert!(ended >= n, "the comparison should cross autoresets");
+}
+
+/// Every info field's bits, in order (NaN and ±∞ compare by their bits).
+fn info_bits(info: &StepInfo) -> Vec<u64> {
+    let mut out = Vec::new();
+    info.visit(&mut |_, v| {
+        out.push(match v {
+            Value::F64(x) => x.to_bits(),
+            Value::Bool(b) => u64::from(b),
+            Value::Int(i) => i as u64,
+        })
+    });
+    out
+}
+
+/// Steps a batch of `n` envs seeded `seed` (filter `mode`, autoreset `auto`) and `n` single
+/// envs seeded `seed + i` side by side for `steps` steps with the same actions, and checks that
+/// every output of env i (observation, reward, flags, every info field, the final observation)
+/// is the single env's, bit for bit, across autoresets. Returns the episodes ended.
+fn check_batch_against_singles(
+    n: usize,
+    seed: u64,
+    mode: FilterMode,
+    auto: Autoreset,
+    steps: usize,
+    action_seed: u64,
+) -> usize {
+    let mut scn = Scenario::named("random").unwrap();
+    scn.filter.mode = mode;
+    // Short episodes, so that a few steps cross autoresets (truncation by the time limit).
+    scn.steps = 40;
+    let cfg = EnvConfig::default();
+    let mut batch = BatchEnv::new(n, scn.clone(), cfg, seed, auto).unwrap();
+    let d = batch.obs_dim();
+    let mut singles: Vec<MergeEnv> = (0..n)
+        .map(|i| MergeEnv::new(scn.clone(), cfg, seed.wrapping_add(i as u64)).unwrap())
+        .collect();
+    let mut buf = batch.buffers();
+    let mut single_obs = vec![0.0f32; d];
+    // The batch starts where `new` left it; the singles too: compare the first observation.
+    batch
+        .reset_masked(None, &vec![false; n], &mut buf.obs)
+        .unwrap();
+    for (i, e) in singles.iter_mut().enumerate() {
+        e.observe(&mut single_obs);
+        assert_eq!(
+            &buf.obs[i * d..(i + 1) * d],
+            &single_obs[..],
+            "start of env {i}"
+        );
+    }
+    let mut ended = 0;
+    let mut x = action_seed | 1;
+    for k in 0..steps {
+        // A cheap deterministic stream of actions in [-1.2, 1.2] (some clipped).
+        let actions: Vec<f64> = (0..n)
+            .map(|_| {
+                x ^= x << 13;
+                x ^= x >> 7;
+                x ^= x << 17;
+                (x % 2401) as f64 / 1000.0 - 1.2
+            })
+            .collect();
+        batch.step(&actions, buf.out()).unwrap();
+        for (i, e) in singles.iter_mut().enumerate() {
+            let row = i * d..(i + 1) * d;
+            let what = format!("env {i} of {n}, seed {seed}, {}, step {k}", mode.name());
+            if auto == Autoreset::NextStep && e.done() {
+                e.reset(None, &mut single_obs);
+                assert!(buf.reset_flag[i], "{what}");
+                assert_eq!(buf.reward[i], 0.0, "{what}");
+                assert_eq!(&buf.obs[row], &single_obs[..], "{what}");
+                continue;
+            }
+            let tr = e.step(&actions[i..i + 1], &mut single_obs).unwrap();
+            assert_eq!(buf.reward[i].to_bits(), tr.reward.to_bits(), "{what}");
+            assert_eq!(
+                (buf.terminated[i], buf.truncated[i]),
+                (tr.terminated, tr.truncated),
+                "{what}"
+            );
+            assert_eq!(info_bits(&buf.info[i]), info_bits(&tr.info), "{what}");
+            let ends = tr.terminated || tr.truncated;
+            ended += usize::from(ends);
+            if auto == Autoreset::SameStep {
+                assert_eq!(buf.reset_flag[i], ends, "{what}");
+                if ends {
+                    assert_eq!(&buf.final_obs[row.clone()], &single_obs[..], "{what}");
+                    e.reset(None, &mut single_obs);
+                }
+            } else {
+                assert!(!buf.reset_flag[i], "{what}");
+            }
+            assert_eq!(&buf.obs[row], &single_obs[..], "{what}");
+        }
+    }
+    ended
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+
+    /// Env i of a batch seeded s is the single env seeded s + i, bit for bit, whatever the seed,
+    /// the batch size, the filter mode (`backup` included) and the autoreset mode.
+    #[test]
+    fn batch_env_i_is_single_env_s_plus_i_for_any_seed_size_and_filter(
+        seed in any::<u64>(),
+        n in 1usize..7,
+        mode in prop::sample::select(FilterMode::ALL.to_vec()),
+        same_step in any::<bool>(),
+        action_seed in any::<u64>(),
+    ) {
+        let auto = if same_step { Autoreset::SameStep } else { Autoreset::NextStep };
+        let ended = check_batch_against_singles(n, seed, mode, auto, 90, action_seed);
+        prop_assert!(ended >= n, "90 steps of 40-step episodes end at least one episode per env");
+    }
+}
+
+/// The same equivalence for a batch large enough to be stepped in parallel chunks (rayon), in
+/// both autoreset modes and with `backup`.
+#[test]
+fn a_parallel_batch_is_the_single_envs_too() {
+    for (mode, auto) in [
+        (FilterMode::Adaptive, Autoreset::NextStep),
+        (FilterMode::Backup, Autoreset::SameStep),
+    ] {
+        let ended = check_batch_against_singles(300, u64::MAX - 150, mode, auto, 45, 7);
+        assert!(ended >= 300);
+    }
+}
+
+/// A masked reset resets the masked envs and writes the current observation of the others
+/// (what their last step wrote), so the whole buffer holds the batch's observation.
+#[test]
+fn a_masked_reset_writes_every_row() {
+    let scn = Scenario::named("random").unwrap();
+    let mut batch = BatchEnv::new(4, scn, EnvConfig::default(), 9, Autoreset::NextStep).unwrap();
+    let mut buf = batch.buffers();
+    batch.reset(Some(9), &mut buf.obs).unwrap();
+    for _ in 0..5 {
+        batch.step(&[0.3, -0.2, 1.0, 0.0], buf.out()).unwrap();
+    }
+    let stepped = buf.obs.clone();
+    let mut obs = vec![f32::NAN; stepped.len()];
+    batch
+        .reset_masked(Some(100), &[false, true, false, false], &mut obs)
+        .unwrap();
+    let d = batch.obs_dim();
+    let mut fresh = MergeEnv::new(
+        Scenario::named("random").unwrap(),
+        EnvConfig::default(),
+        101,
+    )
+    .unwrap();
+    let mut want = vec![0.0; d];
+    fresh.reset(Some(101), &mut want);
+    assert_eq!(&obs[d..2 * d], &want[..], "env 1 is the env seeded 100 + 1");
+    for i in [0, 2, 3] {
+        assert_eq!(
+            &obs[i * d..(i + 1) * d],
+            &stepped[i * d..(i + 1) * d],
+            "env {i}"
+        );
+    }
+    let mut obs2 = vec![f32::NAN; stepped.len()];
+    batch
+        .reset_seeds(
+            &[None, None, Some(5), None],
+            Some(&[false, false, true, false]),
+            &mut obs2,
+        )
+        .unwrap();
+    assert_eq!(&obs2[..2 * d], &obs[..2 * d]);
+    assert_eq!(&obs2[3 * d..], &obs[3 * d..]);
 }
 
 #[test]

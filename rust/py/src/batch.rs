@@ -2,26 +2,32 @@
 
 use numpy::{PyArray1, PyArray2, PyArrayMethods};
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyDict, PyString, PyTuple};
 
-use crate::convert::{batch_actions, bools, columns_dict, names, seed_value, to_py};
+use crate::convert::{batch_actions, bools, names, repr, seed_value, to_py};
 use crate::env::{env_parts, render_array};
 use crate::error::py_err;
 use crate::sim::record_dict;
 use safemerge_core as smc;
+use smc::env::{Column, ColumnKind, InfoKeys};
 
 /// N envs stepped in one call into the core, in parallel, with the GIL released.
 #[pyclass(module = "safemerge._core", name = "BatchEnv")]
 pub struct PyBatchEnv {
     inner: smc::BatchEnv,
+    /// The core's buffers of what does not go to Python as it is: `info` rows (returned as
+    /// columns) and `final_obs` (returned only under "same_step"). The rest of a step is written
+    /// straight into the numpy arrays returned.
     buf: smc::BatchBuffers,
+    keys: InfoKeys,
 }
 
 #[pymethods]
 impl PyBatchEnv {
-    /// `autoreset`: "next_step" (Gymnasium's default) or "same_step" (SB3).
+    /// `autoreset`: "next_step" (Gymnasium's default) or "same_step" (SB3). `info_keys`: the
+    /// names of the info keys `step` returns (a sequence of `INFO_KEYS`; None: all of them).
     #[new]
-    #[pyo3(signature = (num_envs, scenario, filter=None, env=None, seed=0, autoreset="next_step"))]
+    #[pyo3(signature = (num_envs, scenario, filter=None, env=None, seed=0, autoreset="next_step", info_keys=None))]
     fn new(
         num_envs: usize,
         scenario: &Bound<'_, PyAny>,
@@ -29,12 +35,17 @@ impl PyBatchEnv {
         env: Option<&Bound<'_, PyAny>>,
         seed: u64,
         autoreset: &str,
+        info_keys: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let mode = smc::Autoreset::parse(autoreset).map_err(py_err)?;
+        let keys = match info_keys {
+            None => InfoKeys::all(),
+            Some(k) => InfoKeys::select(&key_names(k)?).map_err(py_err)?,
+        };
         let (scn, cfg) = env_parts(scenario, filter, env)?;
         let inner = smc::BatchEnv::new(num_envs, scn, cfg, seed, mode).map_err(py_err)?;
         let buf = inner.buffers();
-        Ok(PyBatchEnv { inner, buf })
+        Ok(PyBatchEnv { inner, buf, keys })
     }
 
     /// Resets all envs (env i with seed + i), or only those in `mask`. Returns obs (N, obs_dim).
@@ -77,26 +88,50 @@ impl PyBatchEnv {
         Bound<'py, PyArray1<bool>>,
         Bound<'py, PyDict>,
     )> {
-        let (n, d) = (self.inner.len(), self.inner.action_dim());
+        let (n, d, od) = (
+            self.inner.len(),
+            self.inner.action_dim(),
+            self.inner.obs_dim(),
+        );
         let a = batch_actions("actions", actions, n, d)?;
-        let PyBatchEnv { inner, buf } = self;
-        py.allow_threads(|| inner.step(&a, buf.out()))
-            .map_err(py_err)?;
-        let (n, d) = (self.inner.len(), self.inner.obs_dim());
-        let b = &self.buf;
+        let obs = PyArray2::<f32>::zeros(py, [n, od], false);
+        let reward = PyArray1::<f64>::zeros(py, n, false);
+        let terminated = PyArray1::<bool>::zeros(py, n, false);
+        let truncated = PyArray1::<bool>::zeros(py, n, false);
+        let reset_flag = PyArray1::<bool>::zeros(py, n, false);
+        {
+            let (mut o, mut r) = (obs.readwrite(), reward.readwrite());
+            let (mut te, mut tr, mut f) = (
+                terminated.readwrite(),
+                truncated.readwrite(),
+                reset_flag.readwrite(),
+            );
+            let out = smc::BatchOut {
+                obs: o.as_slice_mut()?,
+                reward: r.as_slice_mut()?,
+                terminated: te.as_slice_mut()?,
+                truncated: tr.as_slice_mut()?,
+                reset_flag: f.as_slice_mut()?,
+                final_obs: &mut self.buf.final_obs,
+                info: &mut self.buf.info,
+            };
+            let inner = &mut self.inner;
+            py.allow_threads(|| inner.step(&a, out)).map_err(py_err)?;
+        }
+        let final_obs = match self.inner.autoreset() {
+            smc::Autoreset::SameStep => {
+                Some(PyArray1::from_slice(py, &self.buf.final_obs).reshape([n, od])?)
+            }
+            smc::Autoreset::NextStep => None,
+        };
         Ok((
-            self.obs_array(py)?,
-            PyArray1::from_slice(py, &b.reward),
-            PyArray1::from_slice(py, &b.terminated),
-            PyArray1::from_slice(py, &b.truncated),
-            match self.inner.autoreset() {
-                smc::Autoreset::SameStep => {
-                    Some(PyArray1::from_slice(py, &b.final_obs).reshape([n, d])?)
-                }
-                smc::Autoreset::NextStep => None,
-            },
-            PyArray1::from_slice(py, &b.reset_flag),
-            columns_dict(py, &b.info)?,
+            obs,
+            reward,
+            terminated,
+            truncated,
+            final_obs,
+            reset_flag,
+            self.info_dict(py)?,
         ))
     }
 
@@ -146,6 +181,11 @@ impl PyBatchEnv {
         self.obs_array(py)
     }
 
+    /// The info keys `step` returns, in order.
+    #[getter]
+    fn info_keys<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyTuple>> {
+        PyTuple::new(py, self.keys.names())
+    }
     #[getter]
     fn num_envs(&self) -> usize {
         self.inner.len()
@@ -165,9 +205,66 @@ impl PyBatchEnv {
 }
 
 impl PyBatchEnv {
+    /// The chosen info keys of the last step, each a new array written in one pass over the rows.
+    fn info_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let n = self.inner.len();
+        let arrays: Vec<Bound<'py, PyAny>> = self
+            .keys
+            .kinds()
+            .iter()
+            .map(|k| match k {
+                ColumnKind::F64 => PyArray1::<f64>::zeros(py, n, false).into_any(),
+                ColumnKind::Bool => PyArray1::<bool>::zeros(py, n, false).into_any(),
+                ColumnKind::Int => PyArray1::<i64>::zeros(py, n, false).into_any(),
+            })
+            .collect();
+        {
+            let mut f64s = Vec::new();
+            let mut bools = Vec::new();
+            let mut ints = Vec::new();
+            for (a, k) in arrays.iter().zip(self.keys.kinds()) {
+                match k {
+                    ColumnKind::F64 => f64s.push(a.downcast::<PyArray1<f64>>()?.readwrite()),
+                    ColumnKind::Bool => bools.push(a.downcast::<PyArray1<bool>>()?.readwrite()),
+                    ColumnKind::Int => ints.push(a.downcast::<PyArray1<i64>>()?.readwrite()),
+                }
+            }
+            let (mut f, mut b, mut i) = (f64s.iter_mut(), bools.iter_mut(), ints.iter_mut());
+            let mut cols = Vec::with_capacity(arrays.len());
+            for k in self.keys.kinds() {
+                cols.push(match k {
+                    ColumnKind::F64 => Column::F64(f.next().unwrap().as_slice_mut()?),
+                    ColumnKind::Bool => Column::Bool(b.next().unwrap().as_slice_mut()?),
+                    ColumnKind::Int => Column::Int(i.next().unwrap().as_slice_mut()?),
+                });
+            }
+            self.keys.write(&self.buf.info, &mut cols).map_err(py_err)?;
+        }
+        let d = PyDict::new(py);
+        for (name, a) in self.keys.names().iter().zip(arrays) {
+            d.set_item(name, a)?;
+        }
+        Ok(d)
+    }
+
     fn obs_array<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f32>>> {
         PyArray1::from_slice(py, &self.buf.obs).reshape([self.inner.len(), self.inner.obs_dim()])
     }
+}
+
+/// The names of a sequence of info keys (a lone string is refused: it is a sequence of letters).
+fn key_names(obj: &Bound<'_, PyAny>) -> PyResult<Vec<String>> {
+    let bad = || {
+        py_err(smc::Error::param(
+            "info_keys",
+            repr(obj),
+            "a sequence of info key names such as (\"cost\", \"collision\")",
+        ))
+    };
+    if obj.is_instance_of::<PyString>() {
+        return Err(bad());
+    }
+    obj.extract().map_err(|_| bad())
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {

@@ -167,7 +167,8 @@ impl BatchEnv {
         Ok(())
     }
 
-    /// Resets only the envs whose `mask` entry is true (Gymnasium's `reset(options={"reset_mask": …})`).
+    /// Resets only the envs whose `mask` entry is true (Gymnasium's `reset(options={"reset_mask": …})`);
+    /// the rows of the others get their current observation (the one their last step wrote).
     pub fn reset_masked(
         &mut self,
         seed: Option<u64>,
@@ -180,14 +181,16 @@ impl BatchEnv {
         for (i, (e, o)) in self.envs.iter_mut().zip(obs.chunks_mut(d)).enumerate() {
             if mask[i] {
                 e.reset(seed.map(|s| s.wrapping_add(i as u64)), o);
+            } else {
+                e.observe(o);
             }
         }
         Ok(())
     }
 
     /// Resets env i with its own `seeds[i]` (None: its stream continues), only where `mask` is
-    /// true when given (Gymnasium's per-env seed lists). Every length is checked first: on an
-    /// error no env is reset.
+    /// true when given (Gymnasium's per-env seed lists); the rows of the others get their current
+    /// observation. Every length is checked first: on an error no env is reset.
     pub fn reset_seeds(
         &mut self,
         seeds: &[Option<u64>],
@@ -203,6 +206,8 @@ impl BatchEnv {
         for (i, (e, o)) in self.envs.iter_mut().zip(obs.chunks_mut(d)).enumerate() {
             if mask.is_none_or(|m| m[i]) {
                 e.reset(seeds[i], o);
+            } else {
+                e.observe(o);
             }
         }
         Ok(())

@@ -3,12 +3,14 @@
 
 pub mod batch;
 pub mod config;
+pub mod info_columns;
 pub mod keywords;
 pub mod merge;
 pub mod observation;
 
 pub use batch::{Autoreset, BatchBuffers, BatchEnv, BatchOut};
 pub use config::{ActionMode, EnvConfig, RewardConfig};
+pub use info_columns::{Column, ColumnKind, InfoKeys};
 pub use keywords::{Keywords, ENV_KEYWORDS, FILTER_KEYWORDS};
 pub use merge::{MergeEnv, StepInfo, Transition};
 pub use observation::{
