@@ -27,14 +27,19 @@ def test_render_writes_an_animated_gif(tmp_path):
 
 
 def test_bench_runs_every_measurement(capsys):
-    # A smoke run of the command: every row printed with a positive rate (speed is never asserted).
-    assert main(["bench", "--seconds", "0.01", "--repeats", "1"]) == 0
-    rows = [line for line in capsys.readouterr().out.splitlines() if "steps/s" in line or "calls/s" in line]
-    assert sum("vector env steps/s" in line for line in rows) == 12  # adaptive, backup, none x 4 sizes
-    assert any(line.startswith("core BatchEnv") for line in rows)
-    assert any("mode backup" in line for line in rows)
-    for line in rows:
-        assert float(line.split()[-1].replace(",", "")) > 0, line
+    # A smoke run of the command: every row printed with a positive median and a spread around
+    # it (speed is never asserted).
+    assert main(["bench", "--seconds", "0.01", "--repeats", "2"]) == 0
+    cells = [[c.strip() for c in line.split("|")[1:-1]] for line in capsys.readouterr().out.splitlines() if line.startswith("|")]
+    rows = [c for c in cells if "steps/s" in c[0] or "calls/s" in c[0]]
+    assert sum("vector env steps/s" in c[0] for c in rows) == 12  # adaptive, backup, none x 4 sizes
+    assert sum(c[0].startswith("core BatchEnv") for c in rows) == 6  # the same 3 filters x 2 sizes
+    assert any("mode backup" in c[0] for c in rows)
+    assert any(c[0].startswith("ratio vector env / core BatchEnv") for c in cells)
+    number = lambda text: float(text.replace(",", ""))
+    for label, median, spread in cells:
+        lo, hi = (number(x) for x in spread.split("-"))
+        assert 0 < lo <= number(median) <= hi or label.startswith("ratio"), label
 
 
 def test_render_loads_a_trained_model_by_its_algorithm(tmp_path):
