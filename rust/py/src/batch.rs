@@ -20,6 +20,8 @@ pub struct PyBatchEnv {
     /// straight into the numpy arrays returned.
     buf: smc::BatchBuffers,
     keys: InfoKeys,
+    /// Scratch of [`InfoKeys::write`], kept from step to step.
+    scratch: Vec<u64>,
 }
 
 #[pymethods]
@@ -45,7 +47,12 @@ impl PyBatchEnv {
         let (scn, cfg) = env_parts(scenario, filter, env)?;
         let inner = smc::BatchEnv::new(num_envs, scn, cfg, seed, mode).map_err(py_err)?;
         let buf = inner.buffers();
-        Ok(PyBatchEnv { inner, buf, keys })
+        Ok(PyBatchEnv {
+            inner,
+            buf,
+            keys,
+            scratch: Vec::new(),
+        })
     }
 
     /// Resets all envs (env i with seed + i), or only those in `mask`. Returns obs (N, obs_dim).
@@ -206,7 +213,7 @@ impl PyBatchEnv {
 
 impl PyBatchEnv {
     /// The chosen info keys of the last step, each a new array written in one pass over the rows.
-    fn info_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+    fn info_dict<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let n = self.inner.len();
         let arrays: Vec<Bound<'py, PyAny>> = self
             .keys
@@ -238,7 +245,9 @@ impl PyBatchEnv {
                     ColumnKind::Int => Column::Int(i.next().unwrap().as_slice_mut()?),
                 });
             }
-            self.keys.write(&self.buf.info, &mut cols).map_err(py_err)?;
+            self.keys
+                .write(&self.buf.info, &mut cols, &mut self.scratch)
+                .map_err(py_err)?;
         }
         let d = PyDict::new(py);
         for (name, a) in self.keys.names().iter().zip(arrays) {

@@ -92,8 +92,14 @@ impl InfoKeys {
     }
 
     /// Writes row i of `rows` into row i of every column (`cols` in the order of [`Self::names`],
-    /// each of `rows.len()` rows and of its kind). A mismatch is an error and nothing is written.
-    pub fn write(&self, rows: &[StepInfo], cols: &mut [Column<'_>]) -> Result<()> {
+    /// each of `rows.len()` rows and of its kind); `scratch` is reused from call to call. A
+    /// mismatch is an error and nothing is written.
+    pub fn write(
+        &self,
+        rows: &[StepInfo],
+        cols: &mut [Column<'_>],
+        scratch: &mut Vec<u64>,
+    ) -> Result<()> {
         if cols.len() != self.names.len() {
             return Err(Error::shape(
                 "info columns",
@@ -118,19 +124,32 @@ impl InfoKeys {
         if self.names.is_empty() {
             return Ok(());
         }
-        for (i, r) in rows.iter().enumerate() {
-            let mut j = 0;
+        // Every field's bits row by row (a branch-free push per field, into reused scratch),
+        // then each chosen column by striding: cheaper than matching each field to its column.
+        let k = self.slot.len();
+        let bits = &mut *scratch;
+        bits.clear();
+        bits.reserve(rows.len() * k);
+        for r in rows {
             r.visit(&mut |_, v| {
-                if let Some(c) = self.slot[j] {
-                    match (&mut cols[c], v) {
-                        (Column::F64(x), Value::F64(v)) => x[i] = v,
-                        (Column::Bool(x), Value::Bool(v)) => x[i] = v,
-                        (Column::Int(x), Value::Int(v)) => x[i] = v,
-                        _ => unreachable!("column kinds are checked above"),
-                    }
-                }
-                j += 1;
+                bits.push(match v {
+                    Value::F64(x) => x.to_bits(),
+                    Value::Bool(b) => u64::from(b),
+                    Value::Int(i) => i as u64,
+                })
             });
+        }
+        for (j, c) in self.slot.iter().enumerate() {
+            let Some(c) = *c else { continue };
+            let field = bits.iter().skip(j).step_by(k);
+            match &mut cols[c] {
+                Column::F64(x) => x
+                    .iter_mut()
+                    .zip(field)
+                    .for_each(|(x, b)| *x = f64::from_bits(*b)),
+                Column::Bool(x) => x.iter_mut().zip(field).for_each(|(x, b)| *x = *b != 0),
+                Column::Int(x) => x.iter_mut().zip(field).for_each(|(x, b)| *x = *b as i64),
+            }
         }
         Ok(())
     }
@@ -182,6 +201,7 @@ mod tests {
                 Column::Int(&mut backup),
                 Column::F64(&mut u),
             ],
+            &mut Vec::new(),
         )
         .unwrap();
         assert_eq!(col, [false, true, false, true, false]);
@@ -200,6 +220,7 @@ mod tests {
                     Column::Int(&mut backup),
                     Column::F64(&mut u),
                 ],
+                &mut Vec::new(),
             )
             .is_err());
         assert_eq!(col, [true; 5]);
