@@ -276,3 +276,69 @@ def main(args) -> int:
     for name in skipped:
         print(f"{name} not installed (pip install 'safemerge[bench]'): peer skipped")
     return 0
+
+
+# --- Counting instead of timing: `python -m safemerge.bench ROW N STEPS [FILTER] [KEYS]`. -------
+
+
+def _count_target(which: str, n: int, filter: str, keys: Optional[str]) -> Callable[[], object]:
+    """One step of `which` ("vector", "core", "single", "cartpole", "cartpole1") at N = `n`."""
+    import gymnasium as gym
+
+    import safemerge  # noqa: F401  (registers the ids)
+
+    if which == "vector":
+        kw = {} if keys is None else {"info_keys": tuple(k for k in keys.split(",") if k)}
+        return vector_row(n, filter, **kw).fn
+    if which == "core":
+        return core_batch_row(n, filter).fn
+    if which == "single":
+        return _single_loop_once(gym.make("SafeMerge-v0", filter=filter), np.zeros(1, np.float32))
+    if which == "cartpole":
+        venv = gym.make_vec("CartPole-v1", num_envs=n, vectorization_mode="vector_entry_point")
+        venv.reset(seed=0)
+        acts = np.zeros(n, dtype=np.int64)
+        return lambda: venv.step(acts)
+    if which == "cartpole1":
+        return _single_loop_once(gym.make("CartPole-v1"), 0)
+    raise ValueError(f"invalid value for `row`: {which!r} (expected one of vector, core, single, cartpole, cartpole1)")
+
+
+def _single_loop_once(env, action) -> Callable[[], None]:
+    env.reset(seed=0)
+
+    def run():
+        _, _, term, trunc, _ = env.step(action)
+        if term or trunc:
+            env.reset()
+
+    return run
+
+
+def count_region(argv: list[str]) -> None:
+    """Steps a row `STEPS` times between two `os.getppid()` calls, after three warm-up steps, and
+    prints the minor page faults per step. Under
+    `RAYON_NUM_THREADS=1 valgrind --tool=callgrind --dump-before='os_getppid*' python -m safemerge.bench ...`
+    the second dump file (`callgrind.out.PID.2`) holds the instructions of exactly those steps."""
+    import os
+    import resource
+
+    which, n, steps = argv[0], int(argv[1]), int(argv[2])
+    filter = argv[3] if len(argv) > 3 else "adaptive"
+    keys = argv[4] if len(argv) > 4 else None
+    step = _count_target(which, n, filter, keys)
+    for _ in range(3):
+        step()
+    faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    os.getppid()
+    for _ in range(steps):
+        step()
+    os.getppid()
+    faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults
+    print(f"{which} N={n} filter={filter} info_keys={keys}: {steps} steps, {faults / steps:.1f} minor page faults per step")
+
+
+if __name__ == "__main__":
+    import sys
+
+    count_region(sys.argv[1:])
