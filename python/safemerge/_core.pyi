@@ -182,6 +182,8 @@ class BatchEnv:
     max_episode_steps: int
     filter_config: dict[str, Any]
     """The filter settings in force (the same for every env), as a dict."""
+    info_keys: tuple[str, ...]
+    """The info keys `step` returns, in order."""
     def __init__(
         self,
         num_envs: int,
@@ -190,6 +192,7 @@ class BatchEnv:
         env: Optional[dict] = None,
         seed: int = 0,
         autoreset: str = "next_step",
+        info_keys: Optional[Sequence[str]] = None,
     ) -> None: ...
     def reset(self, seed: Optional[int] = None, mask: Optional[Sequence[bool]] = None) -> npt.NDArray[np.float32]: ...
     def reset_seeds(
