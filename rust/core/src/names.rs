@@ -104,6 +104,15 @@ pub enum Value {
 }
 
 impl Value {
+    /// The value as 64 bits, for columns that are reinterpreted by kind later: an f64's bits
+    /// (NaN and ±∞ kept exactly), 0 / 1, an i64's two's complement.
+    pub fn to_bits(self) -> u64 {
+        match self {
+            Value::F64(x) => x.to_bits(),
+            Value::Bool(b) => u64::from(b),
+            Value::Int(i) => i as u64,
+        }
+    }
     pub fn as_f64(self) -> f64 {
         match self {
             Value::F64(x) => x,

@@ -3,7 +3,7 @@
 use proptest::prelude::*;
 use safemerge_core::{
     Autoreset, BatchEnv, EnvConfig, Error, Fields, FilterMode, MergeEnv, Scenario, Simulator,
-    StepInfo, Value,
+    StepInfo,
 };
 
 #[test]
@@ -101,13 +101,7 @@ fn batch_env_i_is_the_single_env_seeded_seed_plus_i() {
 /// Every info field's bits, in order (NaN and ±∞ compare by their bits).
 fn info_bits(info: &StepInfo) -> Vec<u64> {
     let mut out = Vec::new();
-    info.visit(&mut |_, v| {
-        out.push(match v {
-            Value::F64(x) => x.to_bits(),
-            Value::Bool(b) => u64::from(b),
-            Value::Int(i) => i as u64,
-        })
-    });
+    info.visit(&mut |_, v| out.push(v.to_bits()));
     out
 }
 

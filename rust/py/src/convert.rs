@@ -241,13 +241,7 @@ pub fn columns_dict_skipping<'py, T: Fields + Default>(
     // Every value's bits row by row (one cheap push per field), then each column by striding.
     let mut bits = Vec::with_capacity(rows.len() * k);
     for r in rows {
-        r.visit(&mut |_, v| {
-            bits.push(match v {
-                Value::F64(x) => x.to_bits(),
-                Value::Bool(b) => u64::from(b),
-                Value::Int(i) => i as u64,
-            })
-        });
+        r.visit(&mut |_, v| bits.push(v.to_bits()));
     }
     let d = PyDict::new(py);
     for (j, (name, kind)) in fields.into_iter().enumerate() {

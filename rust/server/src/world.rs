@@ -388,11 +388,7 @@ fn info_columns(rows: &[StepInfo], k: usize) -> Vec<Vec<u64>> {
     for r in rows {
         let mut j = 0;
         r.visit(&mut |_, v| {
-            cols[j].push(match v {
-                Value::F64(x) => x.to_bits(),
-                Value::Bool(b) => u64::from(b),
-                Value::Int(i) => i as u64,
-            });
+            cols[j].push(v.to_bits());
             j += 1;
         });
     }

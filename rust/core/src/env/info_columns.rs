@@ -131,13 +131,7 @@ impl InfoKeys {
         bits.clear();
         bits.reserve(rows.len() * k);
         for r in rows {
-            r.visit(&mut |_, v| {
-                bits.push(match v {
-                    Value::F64(x) => x.to_bits(),
-                    Value::Bool(b) => u64::from(b),
-                    Value::Int(i) => i as u64,
-                })
-            });
+            r.visit(&mut |_, v| bits.push(v.to_bits()));
         }
         for (j, c) in self.slot.iter().enumerate() {
             let Some(c) = *c else { continue };
