@@ -1,6 +1,9 @@
-"""Headless SDL, so that render_mode="human" (pygame) can be exercised on CI machines."""
+"""Headless SDL, so that render_mode="human" (pygame) can be exercised on CI machines; SB3's
+default logger folder inside each test's tmp_path."""
 
 import os
+
+import pytest
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
@@ -12,3 +15,10 @@ if os.environ.get("CI"):
 
     settings.register_profile("ci", derandomize=True)
     settings.load_profile("ci")
+
+
+@pytest.fixture(autouse=True)
+def _sb3_logs_in_tmp_path(tmp_path, monkeypatch):
+    # A model without a logger of its own makes an "SB3-<date>" folder in the system's temp
+    # directory on its first learn(); SB3_LOGDIR keeps it in the test's tmp_path.
+    monkeypatch.setenv("SB3_LOGDIR", str(tmp_path / "sb3-log"))
