@@ -8,6 +8,17 @@ import pytest
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
 
+# torch (through RLlib, here and in the Ray workers, which inherit the environment) makes a
+# "torchinductor_<user>" cache in the system's temp directory; keep it in a folder of the run's own.
+if "TORCHINDUCTOR_CACHE_DIR" not in os.environ:
+    import atexit
+    import shutil
+    import tempfile
+
+    _torch_cache = tempfile.mkdtemp(prefix="safemerge-tests-torch-")
+    os.environ["TORCHINDUCTOR_CACHE_DIR"] = _torch_cache
+    atexit.register(shutil.rmtree, _torch_cache, ignore_errors=True)
+
 # CI runs hypothesis with a fixed seed so that a submission's verdict does not depend on luck;
 # local runs keep exploring new examples.
 if os.environ.get("CI"):
