@@ -188,6 +188,34 @@ def _seed_from(rng: np.random.Generator) -> int:
     return int(rng.integers(0, 2**63 - 1))
 
 
+def _vector_reset_arguments(env: VectorEnv, seed, options: Optional[dict]):
+    """What a vector env's `reset(seed=..., options=...)` asks of its N envs, checked, with
+    Gymnasium's own `VectorEnv.reset` seeding `env.np_random`: (mask, seeds, seed). `mask` is a
+    bool array of shape (N,) or None; `seeds` a list of N per-env seeds (None: keep that env's
+    stream) when `seed` was a sequence, else None and `seed` the one seed (None: keep the
+    streams). Unseeded envs of the very first reset (`env._core_seeded` false) get fresh entropy."""
+    mask = None if options is None else options.get("reset_mask")
+    if mask is not None:
+        mask = np.asarray(mask)
+        if mask.dtype != np.bool_ or mask.shape != (env.num_envs,):
+            raise ValueError(
+                f"invalid value for `reset_mask`: dtype {mask.dtype}, shape {mask.shape} "
+                f"(expected a bool array of shape ({env.num_envs},))"
+            )
+    seed_list = isinstance(seed, (list, tuple, np.ndarray))
+    if seed_list and len(seed) != env.num_envs:
+        raise ValueError(f"invalid value for `seed`: {len(seed)} seeds for {env.num_envs} envs")
+    VectorEnv.reset(env, seed=None if seed_list else seed)
+    if seed_list:
+        seeds = list(seed)
+        if not env._core_seeded:
+            seeds = [_seed_from(env.np_random) if s is None else s for s in seeds]
+        return mask, seeds, None
+    if seed is None and not env._core_seeded:
+        seed = _seed_from(env.np_random)
+    return mask, None, seed
+
+
 class SafeMergeEnv(gym.Env):
     __doc__ = "Ramp merging behind a probabilistic CBF safety filter." + _DOC
 
@@ -293,29 +321,9 @@ class SafeMergeVectorEnv(VectorEnv):
         self._core_seeded = False
 
     def reset(self, *, seed: Optional[Union[int, Sequence[Optional[int]]]] = None, options: Optional[dict] = None):
-        mask = None if options is None else options.get("reset_mask")
-        if mask is not None:
-            mask = np.asarray(mask)
-            if mask.dtype != np.bool_ or mask.shape != (self.num_envs,):
-                raise ValueError(
-                    f"invalid value for `reset_mask`: dtype {mask.dtype}, shape {mask.shape} "
-                    f"(expected a bool array of shape ({self.num_envs},))"
-                )
-            mask = mask.tolist()
-        seed_list = isinstance(seed, (list, tuple, np.ndarray))
-        if seed_list and len(seed) != self.num_envs:
-            raise ValueError(f"invalid value for `seed`: {len(seed)} seeds for {self.num_envs} envs")
-        super().reset(seed=None if seed_list else seed)
-        if seed_list:
-            seeds = list(seed)
-            if not self._core_seeded:
-                # Unseeded entries of the very first reset still get fresh entropy.
-                seeds = [_seed_from(self.np_random) if s is None else s for s in seeds]
-            obs = self._core.reset_seeds(seeds, mask)
-        else:
-            if seed is None and not self._core_seeded:
-                seed = _seed_from(self.np_random)
-            obs = self._core.reset(seed, mask)
+        mask, seeds, seed = _vector_reset_arguments(self, seed, options)
+        mask = None if mask is None else mask.tolist()
+        obs = self._core.reset(seed, mask) if seeds is None else self._core.reset_seeds(seeds, mask)
         self._core_seeded = True
         self._needs_reset = False
         return obs, {}

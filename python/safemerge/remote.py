@@ -20,7 +20,7 @@ from gymnasium.error import ResetNeeded
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from .envs import SafeMergeEnv, SafeMergeVectorEnv
+from .envs import SafeMergeEnv, SafeMergeVectorEnv, _seed_from, _vector_reset_arguments
 
 # Observation and action uids of a world (the server's `world.rs`): the first six observations,
 # then one per info key.
@@ -61,10 +61,6 @@ def _pack_doubles(t, values: np.ndarray) -> None:
     data = np.ascontiguousarray(values, dtype="<f8").tobytes()
     t.doubles.MergeFromString(b"\x0a" + _varint(len(data)) + data)
     t.shape.extend(values.shape)
-
-
-def _seed_from(rng: np.random.Generator) -> int:
-    return int(rng.integers(0, 2**63 - 1))
 
 
 def world_settings(num_envs: int, scenario: Any = "random", max_episode_steps: Optional[int] = None, **keywords: Any) -> dict:
@@ -184,29 +180,13 @@ class RemoteVectorEnv(VectorEnv):
 
     def reset(self, *, seed: Optional[Union[int, Sequence[Optional[int]]]] = None, options: Optional[dict] = None):
         settings: dict = {}
-        mask = None if options is None else options.get("reset_mask")
+        mask, seeds, seed = _vector_reset_arguments(self, seed, options)
         if mask is not None:
-            mask = np.asarray(mask)
-            if mask.dtype != np.bool_ or mask.shape != (self.num_envs,):
-                raise ValueError(
-                    f"invalid value for `reset_mask`: dtype {mask.dtype}, shape {mask.shape} "
-                    f"(expected a bool array of shape ({self.num_envs},))"
-                )
             settings["reset_mask"] = mask
-        seed_list = isinstance(seed, (list, tuple, np.ndarray))
-        if seed_list and len(seed) != self.num_envs:
-            raise ValueError(f"invalid value for `seed`: {len(seed)} seeds for {self.num_envs} envs")
-        super().reset(seed=None if seed_list else seed)
-        if seed_list:
-            seeds = list(seed)
-            if not self._core_seeded:
-                seeds = [_seed_from(self.np_random) if s is None else s for s in seeds]
+        if seeds is not None:
             settings["seeds"] = np.array([-1 if s is None else int(s) for s in seeds], dtype=np.int64)
-        else:
-            if seed is None and not self._core_seeded:
-                seed = _seed_from(self.np_random)
-            if seed is not None:
-                settings["seed"] = np.int64(seed)
+        elif seed is not None:
+            settings["seed"] = np.int64(seed)
         obs = self._world.reset(settings)
         self._core_seeded = True
         self._needs_reset = False
