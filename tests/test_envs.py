@@ -395,6 +395,28 @@ def _steps_to_truncation_vector(env, action):
             return k
 
 
+def test_batched_actions_are_read_the_same_whatever_their_memory_layout():
+    """Contiguous float32 and float64 arrays are read directly, other layouts and dtypes through
+    numpy's cast: every form of the same actions gives the same step, bit for bit."""
+    rng = np.random.default_rng(3)
+    actions = rng.uniform(-1, 1, (5, 2)).astype(np.float32)
+    forms = [
+        actions,
+        actions.astype(np.float64),
+        np.asfortranarray(actions),
+        np.repeat(actions, 2, axis=0)[::2],
+        actions.tolist(),
+    ]
+    results = []
+    for a in forms:
+        venv = gym.make_vec("SafeMerge-v0", num_envs=5, vectorization_mode="vector_entry_point", action="accel_alpha")
+        venv.reset(seed=11)
+        results.append(venv.step(a))
+    for other in results[1:]:
+        for x, y in zip(results[0][:4], other[:4]):
+            np.testing.assert_array_equal(x, y)
+
+
 @pytest.mark.parametrize(
     "action, shape",
     [(0.5, r"\(\)"), (np.float32(0.5), r"\(\)"), (np.zeros((1, 1), np.float32), r"\(1, 1\)"), ([[0.5]], r"\(1, 1\)"), ([0.5, 0.1], r"\(2,\)"), ([], r"\(0,\)")],
@@ -414,7 +436,9 @@ def test_step_takes_what_the_box_holds_and_refuses_the_rest_unchanged(action, sh
     after = env.unwrapped.state()
     for key in before:
         np.testing.assert_array_equal(before[key], after[key])
-    for a in ([0.5], (0.5,), np.array([0.5]), np.array([0.5], np.float32)):
+    # Lists, float64, float32 (read directly), a strided view and float16 (cast): one action.
+    strided = np.array([0.5, 9.0], np.float32)[::2]
+    for a in ([0.5], (0.5,), np.array([0.5]), np.array([0.5], np.float32), strided, np.array([0.5], np.float16)):
         assert env.action_space.contains(np.asarray(a, dtype=np.float32))
         x, y = env.step(a), ref.step(np.array([0.5], np.float32))
         np.testing.assert_array_equal(x[0], y[0])

@@ -1,9 +1,12 @@
 //! Python ↔ core conversions. Errors are the core's (named field and value), raised through
 //! [`py_err`].
 
-use numpy::{AllowTypeChange, PyArray1, PyArrayLikeDyn, PyUntypedArrayMethods};
+use numpy::{
+    AllowTypeChange, PyArray1, PyArrayDyn, PyArrayLikeDyn, PyArrayMethods, PyUntypedArrayMethods,
+};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
+use pyo3::sync::GILOnceCell;
 use pyo3::types::{PyBool, PyBytes, PyDict, PyString, PyTuple};
 use serde::de::DeserializeOwned;
 
@@ -21,10 +24,31 @@ pub fn repr(obj: &Bound<'_, PyAny>) -> String {
 
 /// Any array-like of numbers as (values in row-major order, shape), finite or not.
 fn numbers(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<(Vec<f64>, Vec<usize>)> {
+    // The contiguous float32 and float64 arrays that spaces and policies produce are read
+    // directly: numpy's general cast costs more than a single env's step.
+    if let Some(read) = contiguous::<f32>(obj).or_else(|| contiguous::<f64>(obj)) {
+        return Ok(read);
+    }
     let a: PyArrayLikeDyn<'_, f64, AllowTypeChange> = obj
         .extract()
         .map_err(|_| py_err(Error::param(name, repr(obj), "an array of numbers")))?;
     Ok((a.as_array().iter().copied().collect(), a.shape().to_vec()))
+}
+
+/// A C-contiguous numpy array of `T` as (f64 values, shape); None for anything else.
+fn contiguous<T: numpy::Element + Copy + Into<f64>>(
+    obj: &Bound<'_, PyAny>,
+) -> Option<(Vec<f64>, Vec<usize>)> {
+    let a = obj.downcast::<PyArrayDyn<T>>().ok()?.try_readonly().ok()?;
+    // `as_slice` also takes Fortran order, whose memory order is not the row-major one.
+    if !a.is_c_contiguous() {
+        return None;
+    }
+    let values = a.as_slice().ok()?;
+    Some((
+        values.iter().map(|&x| x.into()).collect(),
+        a.shape().to_vec(),
+    ))
 }
 
 /// Any array-like of finite numbers as (values, shape).
@@ -218,6 +242,43 @@ pub fn fields_dict<'py, T: Fields>(py: Python<'py>, record: &T) -> PyResult<Boun
         }
     });
     result.map(|_| d)
+}
+
+/// The field names of `T` as Python strings made once per process, for dicts built every step
+/// (a key made from a `&str` is a new string, hashed anew, per entry and call).
+pub struct FieldKeys(GILOnceCell<Vec<(&'static str, Py<PyString>)>>);
+
+impl FieldKeys {
+    pub const fn new() -> Self {
+        FieldKeys(GILOnceCell::new())
+    }
+
+    /// [`fields_dict`] with the stored keys (a field visited out of [`Fields::names`]'s order
+    /// would get a fresh key: the dict is the same either way).
+    pub fn dict<'py, T: Fields + Default>(
+        &self,
+        py: Python<'py>,
+        record: &T,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let keys = self.0.get_or_init(py, || {
+            T::names()
+                .into_iter()
+                .map(|n| (n, PyString::intern(py, n).unbind()))
+                .collect()
+        });
+        let d = PyDict::new(py);
+        let mut keys = keys.iter();
+        let mut result = Ok(());
+        record.visit(&mut |name, v| {
+            if result.is_ok() {
+                result = value(py, v).and_then(|x| match keys.next() {
+                    Some((n, k)) if *n == name => d.set_item(k.bind(py), x),
+                    _ => d.set_item(name, x),
+                });
+            }
+        });
+        result.map(|_| d)
+    }
 }
 
 /// Records as a dict of (rows,) numpy arrays, one per field, the rows in order; a column's dtype

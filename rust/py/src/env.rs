@@ -6,7 +6,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict, PyTuple, PyType};
 
 use crate::convert::{
-    fields_dict, from_py, names, opt_unsigned, reduce, restore, scenario_from_py, to_py,
+    from_py, names, opt_unsigned, reduce, restore, scenario_from_py, to_py, FieldKeys,
 };
 use crate::error::py_err;
 use crate::sim::record_dict;
@@ -41,6 +41,9 @@ pub fn render_array<'py>(
     use smc::render::{render, HEIGHT, WIDTH};
     PyArray1::from_vec(py, render(sim)).reshape([HEIGHT as usize, WIDTH as usize, 3])
 }
+
+/// The keys of the info dict a step returns.
+static INFO_KEYS: FieldKeys = FieldKeys::new();
 
 /// (obs, reward, terminated, truncated, info), Gymnasium's step tuple.
 type EnvStep<'py> = (
@@ -109,7 +112,7 @@ impl PyMergeEnv {
             tr.reward,
             tr.terminated,
             tr.truncated,
-            fields_dict(py, &tr.info)?,
+            INFO_KEYS.dict(py, &tr.info)?,
         ))
     }
 
