@@ -233,6 +233,28 @@ def test_info_keys():
     assert set(vinfo) == {k for key in sm._core.INFO_KEYS for k in (key, "_" + key)}
 
 
+
+def test_info_dicts_are_fresh_and_agree_with_the_vector_envs_columns():
+    """The single env's info dict is copied from a stored one each step: a caller's changes to
+    one dict do not reach the next, and its values are the vector env's (another code path)."""
+    env = gym.make("SafeMerge-v0")
+    venv = gym.make_vec("SafeMerge-v0", num_envs=1, vectorization_mode="vector_entry_point")
+    env.reset(seed=5)
+    venv.reset(seed=5)
+    rng = np.random.default_rng(0)
+    for k in range(40):
+        a = rng.uniform(-1, 1, (1,)).astype(np.float32)
+        *_, info = env.step(a)
+        *_, vinfo = venv.step(a[None])
+        assert list(info) == list(sm._core.INFO_KEYS)
+        for key, value in info.items():
+            assert type(value) in (float, bool, int), key
+            assert value == vinfo[key][0] or (np.isnan(value) and np.isnan(vinfo[key][0])), (k, key)
+        info["cost"] = "changed"
+        info["extra"] = 1
+    *_, info = env.step(np.zeros(1, np.float32))
+    assert "extra" not in info and info["cost"] in (0.0, 1.0)
+
 def test_docstring_is_generated_from_the_cores_names_and_layout():
     from safemerge.envs import SafeMergeEnv
 

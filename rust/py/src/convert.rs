@@ -39,12 +39,15 @@ fn numbers(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<(Vec<f64>, Vec<usize>
 fn contiguous<T: numpy::Element + Copy + Into<f64>>(
     obj: &Bound<'_, PyAny>,
 ) -> Option<(Vec<f64>, Vec<usize>)> {
-    let a = obj.downcast::<PyArrayDyn<T>>().ok()?.try_readonly().ok()?;
+    let a = obj.downcast::<PyArrayDyn<T>>().ok()?;
     // `as_slice` also takes Fortran order, whose memory order is not the row-major one.
     if !a.is_c_contiguous() {
         return None;
     }
-    let values = a.as_slice().ok()?;
+    // SAFETY: the values are copied out at once while the GIL is held, so no Python code runs
+    // meanwhile, and no Rust borrow of a caller's array is alive here to alias (numpy's borrow
+    // tracking, which would check that, costs as much as the rest of this conversion).
+    let values = unsafe { a.as_slice() }.ok()?;
     Some((
         values.iter().map(|&x| x.into()).collect(),
         a.shape().to_vec(),
@@ -244,30 +247,44 @@ pub fn fields_dict<'py, T: Fields>(py: Python<'py>, record: &T) -> PyResult<Boun
     result.map(|_| d)
 }
 
-/// The field names of `T` as Python strings made once per process, for dicts built every step
-/// (a key made from a `&str` is a new string, hashed anew, per entry and call).
-pub struct FieldKeys(GILOnceCell<Vec<(&'static str, Py<PyString>)>>);
+/// The field names of `T` as Python strings made once per process, with a dict of those keys,
+/// for dicts built every step: a copy of the stored dict has its keys in place (a key made from
+/// a `&str` is a new string per entry, and a dict grown entry by entry resizes on the way).
+pub struct FieldKeys(GILOnceCell<FieldKeysInner>);
+
+struct FieldKeysInner {
+    keys: Vec<(&'static str, Py<PyString>)>,
+    template: Py<PyDict>,
+}
 
 impl FieldKeys {
     pub const fn new() -> Self {
         FieldKeys(GILOnceCell::new())
     }
 
-    /// [`fields_dict`] with the stored keys (a field visited out of [`Fields::names`]'s order
-    /// would get a fresh key: the dict is the same either way).
+    /// [`fields_dict`] of `record`, by a copy of the stored dict (a field visited out of
+    /// [`Fields::names`]'s order would get a fresh key: the dict is the same either way).
     pub fn dict<'py, T: Fields + Default>(
         &self,
         py: Python<'py>,
         record: &T,
     ) -> PyResult<Bound<'py, PyDict>> {
-        let keys = self.0.get_or_init(py, || {
-            T::names()
+        let inner = self.0.get_or_try_init(py, || -> PyResult<_> {
+            let keys: Vec<_> = T::names()
                 .into_iter()
                 .map(|n| (n, PyString::intern(py, n).unbind()))
-                .collect()
-        });
-        let d = PyDict::new(py);
-        let mut keys = keys.iter();
+                .collect();
+            let template = PyDict::new(py);
+            for (_, k) in &keys {
+                template.set_item(k.bind(py), py.None())?;
+            }
+            Ok(FieldKeysInner {
+                keys,
+                template: template.unbind(),
+            })
+        })?;
+        let d = inner.template.bind(py).copy()?;
+        let mut keys = inner.keys.iter();
         let mut result = Ok(());
         record.visit(&mut |name, v| {
             if result.is_ok() {
