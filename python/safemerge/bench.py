@@ -164,6 +164,13 @@ def highway_row() -> Optional[Row]:
         env = gym.make("merge-v0", config={"action": {"type": "ContinuousAction", "longitudinal": True, "lateral": False}})
     env.reset(seed=0)
     action = np.zeros(env.action_space.shape, dtype=np.float32)
+    with warnings.catch_warnings():
+        # Gymnasium's checker compares the first two steps, and highway-env's infos share an
+        # object between them: that warning is about the peer, so it is taken here, untimed.
+        warnings.simplefilter("ignore", UserWarning)
+        for _ in range(2):
+            env.step(action)
+    env.reset(seed=0)
 
     def run():
         _, _, term, trunc, _ = env.step(action)

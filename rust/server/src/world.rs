@@ -9,8 +9,9 @@
 use std::collections::HashMap;
 
 use safemerge_core as smc;
+use smc::env::{Column, ColumnKind, InfoKeys};
 use smc::env::{ENV_KEYWORDS, FILTER_KEYWORDS};
-use smc::{Autoreset, BatchBuffers, BatchEnv, Fields, Scenario, StepInfo, Value};
+use smc::{Autoreset, BatchBuffers, BatchEnv, Scenario, StepInfo};
 
 use crate::error::{Code, RpcError};
 use crate::proto::{
@@ -66,8 +67,10 @@ pub struct World {
     batch: BatchEnv,
     buf: BatchBuffers,
     specs: ActionObservationSpecs,
-    /// The info keys with a value of each one's type.
-    info_kinds: Vec<(&'static str, Value)>,
+    /// Every info key, in the core's order (uids from `FIRST_INFO` on).
+    info_keys: InfoKeys,
+    /// Reused by [`InfoKeys::write`] from step to step.
+    info_scratch: Vec<u64>,
     /// The next step starts a sequence (returns the current observation, ignores the actions).
     pending: bool,
 }
@@ -180,14 +183,14 @@ impl World {
         let mut batch = BatchEnv::new(num_envs, scenario, cfg, seed, Autoreset::NextStep)?;
         let mut buf = batch.buffers();
         batch.reset(Some(seed), &mut buf.obs)?;
-        let mut info_kinds = Vec::new();
-        StepInfo::default().visit(&mut |k, v| info_kinds.push((k, v)));
-        let specs = specs_of(&batch, &info_kinds);
+        let info_keys = InfoKeys::all();
+        let specs = specs_of(&batch, &info_keys);
         let mut w = World {
             batch,
             buf,
             specs,
-            info_kinds,
+            info_keys,
+            info_scratch: Vec::new(),
             pending: true,
         };
         w.start_sequence(None);
@@ -321,7 +324,7 @@ impl World {
         }
         Ok(StepResponse {
             state: self.state() as i32,
-            observations: self.observations(&req.requested_observations),
+            observations: self.observations(&req.requested_observations)?,
         })
     }
 
@@ -337,10 +340,10 @@ impl World {
         }
     }
 
-    fn observations(&self, uids: &[u64]) -> HashMap<u64, Tensor> {
+    fn observations(&mut self, uids: &[u64]) -> Result<HashMap<u64, Tensor>, RpcError> {
         let (n, b) = (self.batch.len(), &self.buf);
         let mut out = HashMap::with_capacity(uids.len());
-        let mut columns: Option<Vec<Vec<u64>>> = None;
+        let mut columns: Option<Vec<InfoColumn>> = None;
         for &uid in uids {
             if out.contains_key(&uid) {
                 continue;
@@ -360,42 +363,63 @@ impl World {
                 RESET => tensor::bools(&[n], b.reset_flag.clone()),
                 _ => {
                     let j = (uid - FIRST_INFO) as usize;
-                    let cols =
-                        columns.get_or_insert_with(|| info_columns(&b.info, self.info_kinds.len()));
-                    let col = std::mem::take(&mut cols[j]);
-                    match self.info_kinds[j].1 {
-                        Value::F64(_) => {
-                            tensor::doubles(&[n], col.into_iter().map(f64::from_bits).collect())
-                        }
-                        Value::Bool(_) => {
-                            tensor::bools(&[n], col.into_iter().map(|x| x != 0).collect())
-                        }
-                        Value::Int(_) => {
-                            tensor::int64s(&[n], col.into_iter().map(|x| x as i64).collect())
-                        }
+                    let cols = match &mut columns {
+                        Some(c) => c,
+                        None => columns.insert(info_columns(
+                            &self.info_keys,
+                            &b.info,
+                            &mut self.info_scratch,
+                        )?),
+                    };
+                    match std::mem::replace(&mut cols[j], InfoColumn::F64(Vec::new())) {
+                        InfoColumn::F64(x) => tensor::doubles(&[n], x),
+                        InfoColumn::Bool(x) => tensor::bools(&[n], x),
+                        InfoColumn::Int(x) => tensor::int64s(&[n], x),
                     }
                 }
             };
             out.insert(uid, t);
         }
-        out
+        Ok(out)
     }
 }
 
-/// Every info key's column, as the bits of its values (one pass over the rows).
-fn info_columns(rows: &[StepInfo], k: usize) -> Vec<Vec<u64>> {
-    let mut cols = vec![Vec::with_capacity(rows.len()); k];
-    for r in rows {
-        let mut j = 0;
-        r.visit(&mut |_, v| {
-            cols[j].push(v.to_bits());
-            j += 1;
-        });
-    }
-    cols
+/// One info key's values, a tensor's contents.
+enum InfoColumn {
+    F64(Vec<f64>),
+    Bool(Vec<bool>),
+    Int(Vec<i64>),
 }
 
-fn specs_of(batch: &BatchEnv, info: &[(&'static str, Value)]) -> ActionObservationSpecs {
+/// Every info key's column, written by the core's [`InfoKeys::write`] (the bindings' path).
+fn info_columns(
+    keys: &InfoKeys,
+    rows: &[StepInfo],
+    scratch: &mut Vec<u64>,
+) -> Result<Vec<InfoColumn>, RpcError> {
+    let n = rows.len();
+    let mut owned: Vec<InfoColumn> = keys
+        .kinds()
+        .iter()
+        .map(|k| match k {
+            ColumnKind::F64 => InfoColumn::F64(vec![0.0; n]),
+            ColumnKind::Bool => InfoColumn::Bool(vec![false; n]),
+            ColumnKind::Int => InfoColumn::Int(vec![0; n]),
+        })
+        .collect();
+    let mut cols: Vec<Column<'_>> = owned
+        .iter_mut()
+        .map(|c| match c {
+            InfoColumn::F64(x) => Column::F64(x),
+            InfoColumn::Bool(x) => Column::Bool(x),
+            InfoColumn::Int(x) => Column::Int(x),
+        })
+        .collect();
+    keys.write(rows, &mut cols, scratch)?;
+    Ok(owned)
+}
+
+fn specs_of(batch: &BatchEnv, info: &InfoKeys) -> ActionObservationSpecs {
     use DataType as D;
     let n = batch.len();
     let actions = HashMap::from([(
@@ -426,11 +450,11 @@ fn specs_of(batch: &BatchEnv, info: &[(&'static str, Value)]) -> ActionObservati
         (TRUNCATED, tensor::spec("truncated", D::Bool, &[n], None)),
         (RESET, tensor::spec("reset", D::Bool, &[n], None)),
     ]);
-    for (j, (name, kind)) in info.iter().enumerate() {
+    for (j, (name, kind)) in info.names().iter().zip(info.kinds()).enumerate() {
         let dtype = match kind {
-            Value::F64(_) => D::Double,
-            Value::Bool(_) => D::Bool,
-            Value::Int(_) => D::Int64,
+            ColumnKind::F64 => D::Double,
+            ColumnKind::Bool => D::Bool,
+            ColumnKind::Int => D::Int64,
         };
         obs.insert(FIRST_INFO + j as u64, tensor::spec(name, dtype, &[n], None));
     }
