@@ -486,3 +486,16 @@ def test_filter_config_is_a_property_everywhere():
 def test_a_misspelt_filter_names_the_keyword_the_user_typed():
     with pytest.raises(ValueError, match=r'invalid value for `filter`: "adaptve" \(expected one of "none", "fixed"'):
         gym.make("SafeMerge-v0", filter="adaptve")
+
+
+def test_render_fps_follows_the_scenarios_dt_in_every_env():
+    """One frame per step at real time: render_fps is 1 / dt for the single, vector and SB3 envs."""
+    from safemerge.sb3 import make_vec_env
+
+    scn = sm._core.load_scenario("random")
+    scn["filter"]["dt"] = 0.05
+    assert gym.make("SafeMerge-v0", scenario=scn).metadata["render_fps"] == 20
+    venv = gym.make_vec("SafeMerge-v0", num_envs=2, vectorization_mode="vector_entry_point", scenario=scn)
+    assert venv.metadata["render_fps"] == 20
+    assert make_vec_env(2, seed=0, scenario=scn).get_attr("metadata")[0]["render_fps"] == 20
+    assert gym.make("SafeMerge-v0").metadata["render_fps"] == 10

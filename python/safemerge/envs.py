@@ -184,6 +184,11 @@ def _doc() -> str:
 _DOC = _doc()
 
 
+def render_fps(core) -> int:
+    """One frame per step, played at real time: 1 / dt of the core env's scenario."""
+    return round(1.0 / core.filter_config["dt"])
+
+
 def _seed_from(rng: np.random.Generator) -> int:
     return int(rng.integers(0, 2**63 - 1))
 
@@ -228,8 +233,7 @@ class SafeMergeEnv(gym.Env):
         # Truncation is Gymnasium's TimeLimit wrapper alone, as for CartPole.
         self._core = _core.MergeEnv(scenario, f, {**e, "time_limit": False}, 0)
         self.render_mode = render_mode
-        # One frame per step, played at real time (dt is the scenario's).
-        self.metadata = {**type(self).metadata, "render_fps": round(1.0 / self._core.filter_config["dt"])}
+        self.metadata = {**type(self).metadata, "render_fps": render_fps(self._core)}
         self.action_space = spaces.Box(-1.0, 1.0, (self._core.action_dim,), np.float32)
         self.observation_space = spaces.Box(-1.0, 1.0, (self._core.obs_dim,), np.float32)
         self._needs_reset = True
@@ -311,6 +315,7 @@ class SafeMergeVectorEnv(VectorEnv):
             scenario = _with_steps(scenario, max_episode_steps)
         self._core = _core.BatchEnv(int(num_envs), scenario, *core_configs(**keywords), 0, "next_step", info_keys)
         self.info_keys = self._core.info_keys
+        self.metadata = {**type(self).metadata, "render_fps": render_fps(self._core)}
         self.num_envs = int(num_envs)
         self.render_mode = render_mode
         self.single_action_space = spaces.Box(-1.0, 1.0, (self._core.action_dim,), np.float32)

@@ -18,6 +18,7 @@ from stable_baselines3.sac.policies import SACPolicy
 
 from . import _core
 from ._config import core_configs
+from .envs import render_fps
 
 
 class SafeMergeVecEnv(VecEnv):
@@ -32,8 +33,6 @@ class SafeMergeVecEnv(VecEnv):
     only those keys into each info dict (default: all); converting them costs time per env-step."""
 
     _SHARED = ("metadata", "render_mode", "observation_space", "action_space", "filter_config", "env_kwargs")
-    # What each sub-env would report as its own `metadata` (VecVideoRecorder reads render_fps here).
-    _SUB_METADATA = {"render_modes": ["rgb_array"], "render_fps": 10}
 
     def __init__(
         self, n_envs: int, scenario: Any = "random", render_mode: Optional[str] = None,
@@ -47,6 +46,8 @@ class SafeMergeVecEnv(VecEnv):
         f, e = core_configs(**kwargs)
         self._core = _core.BatchEnv(int(n_envs), scenario, f, e, 0, "same_step", info_keys)
         self.info_keys = self._core.info_keys
+        # What each sub-env would report as its own `metadata` (VecVideoRecorder reads render_fps here).
+        self._sub_metadata = {"render_modes": ["rgb_array"], "render_fps": render_fps(self._core)}
         self.env_kwargs = {"scenario": scenario, **kwargs}
         self.render_mode = render_mode
         obs_space = spaces.Box(-1.0, 1.0, (self._core.obs_dim,), np.float32)
@@ -99,7 +100,7 @@ class SafeMergeVecEnv(VecEnv):
         if name in self._set_attrs[i]:
             return self._set_attrs[i][name]
         if name == "metadata":
-            return dict(self._SUB_METADATA)
+            return dict(self._sub_metadata)
         if name in self._SHARED:
             return getattr(self, name)
         raise AttributeError(f"SafeMerge sub-envs have no attribute {name!r} (they share {self._SHARED})")
