@@ -110,7 +110,9 @@ def _help(main_fn, argv, capsys) -> str:
     return capsys.readouterr().out
 
 
-@pytest.mark.parametrize("command", ["demo", "render", "bench", "serve", "experiment", "training.train", "training.evaluate", "training.main_job"])
+@pytest.mark.parametrize(
+    "command", ["demo", "render", "bench", "serve", "experiment", "training.train", "training.evaluate", "training.main_job", "training.lookahead_study"]
+)
 def test_help_shows_every_options_default_and_choices(command, capsys, monkeypatch):
     if command.startswith("training."):
         pytest.importorskip("stable_baselines3")
@@ -207,6 +209,25 @@ def test_a_second_experiment_refuses_without_force_and_keeps_the_first(tmp_path,
     assert out == "" and str(fig) in err and "--force" in err, err  # refused before the study ran
     assert fig.read_bytes() == first and fig.stat().st_mtime_ns == mtime
     assert main([*argv, "--force"]) == 0 and fig.stat().st_mtime_ns != mtime
+
+
+def test_a_second_lookahead_study_refuses_without_force_and_keeps_the_first(tmp_path, capsys, monkeypatch):
+    pytest.importorskip("stable_baselines3")  # training.evaluate's policies
+    monkeypatch.syspath_prepend(str(ROOT))
+    from training.lookahead_study import main as study
+
+    argv = ["--episodes", "4", "--chunk", "4", "--squeezes", "1", "--out", str(tmp_path)]
+    assert study(argv) == 0
+    result = tmp_path / "lookahead.json"
+    first = result.read_text()
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as e:
+        study([*argv[:-2], "--seed", "7", "--out", str(tmp_path)])
+    assert e.value.code == 2
+    out, err = capsys.readouterr()
+    assert out == "" and "lookahead.json" in err and "--force" in err, err
+    assert result.read_text() == first
+    assert study([*argv, "--seed", "7", "--force"]) == 0 and result.read_text() != first
 
 
 def test_experiment_writes_into_runs_experiments_by_default(tmp_path, monkeypatch):

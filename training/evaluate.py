@@ -269,6 +269,9 @@ def main(argv=None) -> int:
         p.error("nothing to evaluate: give --policies or --models")
     try:
         if args.ray is not None:
+            # The output checks come before a connection that may take seconds to fail.
+            require_extra("matplotlib", "plot", "the evaluation's plots")
+            refuse_overwrite(output_files(args.out), args.force)
             from safemerge.scale import connect
             from training.ray_eval import RUNTIME_ENV
 

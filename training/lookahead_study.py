@@ -26,11 +26,15 @@ from safemerge import _core
 if not __package__:  # run as a file: import `training` from the repository root
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from safemerge._preflight import refuse_overwrite
+from safemerge.cli import HelpFormatter
 from training.evaluate import EVAL_SEED, run_episodes
 from training.policies import Policy, make_policy
 from training.train import positive_int
 
 MODES = ("adaptive", "backup")
+#: What a run writes into --out (squeezes.csv and squeeze.png only when adaptive collides).
+OUTPUTS = ("lookahead.json", "squeezes.csv", "squeeze.png")
 POLICIES = ("random", "constant", "gap")
 
 
@@ -55,7 +59,7 @@ def study_cell(policy_factory, mode: str, episodes: int, seed: int, chunk: int) 
         r = run_episodes(policy_factory(start), mode, n, seed + start)
         for k in flags:
             flags[k].append(r[k])
-        du += r["abs_du_sum"]
+        du += r["abs_du_sum"].sum()
         steps += r["steps"].sum()
     out = {k: np.concatenate(v) for k, v in flags.items()}
     out["mean_abs_du"] = du / steps
@@ -135,14 +139,19 @@ def plot_squeeze(seed: int, policy: str, path: Path) -> None:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--episodes", type=positive_int, default=20000, help="episodes per policy and mode (default: %(default)s)")
-    p.add_argument("--seed", type=int, default=EVAL_SEED, help="episode i is seeded seed + i (default: %(default)s)")
-    p.add_argument("--chunk", type=positive_int, default=50000, help="envs per Rust batch (default: %(default)s)")
-    p.add_argument("--squeezes", type=positive_int, default=24, help="rows of the squeeze table (default: %(default)s)")
-    p.add_argument("--out", default="runs/lookahead", help="output folder (default: %(default)s)")
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
+    p.add_argument("--episodes", type=positive_int, default=20000, help="episodes per policy and mode")
+    p.add_argument("--seed", type=int, default=EVAL_SEED, help="episode i is seeded seed + i")
+    p.add_argument("--chunk", type=positive_int, default=50000, help="envs per Rust batch")
+    p.add_argument("--squeezes", type=positive_int, default=24, help="rows of the squeeze table")
+    p.add_argument("--out", default="runs/lookahead", help="output folder")
+    p.add_argument("--force", action="store_true", help="overwrite earlier results in --out")
     args = p.parse_args(argv)
     out = Path(args.out)
+    try:
+        refuse_overwrite([out / name for name in OUTPUTS], args.force)
+    except FileExistsError as e:
+        p.exit(2, f"{p.prog}: error: {e}\n")
     out.mkdir(parents=True, exist_ok=True)
 
     rows, collided = [], {}
