@@ -315,6 +315,7 @@ class SafeMergeVectorEnv(VectorEnv):
             scenario = _with_steps(scenario, max_episode_steps)
         self._core = _core.BatchEnv(int(num_envs), scenario, *core_configs(**keywords), 0, "next_step", info_keys)
         self.info_keys = self._core.info_keys
+        self._mask_keys = tuple("_" + key for key in self.info_keys)
         self.metadata = {**type(self).metadata, "render_fps": render_fps(self._core)}
         self.num_envs = int(num_envs)
         self.render_mode = render_mode
@@ -340,10 +341,10 @@ class SafeMergeVectorEnv(VectorEnv):
         # Gymnasium's vector info convention: every key has a "_key" mask of the envs it holds.
         # Envs that were autoreset at this step carry no step information. Gymnasium's vector
         # wrappers update a mask in place, so each key gets its own: a row of one block.
-        masks = np.empty((len(self.info_keys), self.num_envs), dtype=np.bool_)
+        masks = np.empty((len(self._mask_keys), self.num_envs), dtype=np.bool_)
         np.logical_not(was_reset, out=masks)
-        for key, mask in zip(self.info_keys, masks):
-            info["_" + key] = mask
+        for key, mask in zip(self._mask_keys, masks):
+            info[key] = mask
         return obs, reward, terminated, truncated, info
 
     def render(self):

@@ -27,6 +27,21 @@ pub struct PyBatchEnv {
     keys: InfoKeys,
     /// Scratch of [`InfoKeys::write`], kept from step to step.
     scratch: Vec<u64>,
+    /// The keys' Python strings (a key made from a `&str` is a new string every step).
+    key_strings: Vec<Py<PyString>>,
+}
+
+/// The memory of a numpy array this binding has just made, to write into without numpy's borrow
+/// tracking (whose global registry costs more per array than a small batch's step).
+///
+/// # Safety
+/// `array` must be one the caller made and has not handed out yet, so that nothing else can
+/// read or write it while the slice lives.
+#[allow(clippy::mut_from_ref)] // numpy's own `as_slice_mut` has this shape, under the same contract
+unsafe fn fresh<'a, T: numpy::Element, D: numpy::ndarray::Dimension>(
+    array: &'a Bound<'_, numpy::PyArray<T, D>>,
+) -> PyResult<&'a mut [T]> {
+    Ok(array.as_slice_mut()?)
 }
 
 #[pymethods]
@@ -58,8 +73,13 @@ impl PyBatchEnv {
         Ok(PyBatchEnv {
             inner,
             buf,
-            keys,
             scratch: Vec::new(),
+            key_strings: keys
+                .names()
+                .iter()
+                .map(|n| PyString::intern(scenario.py(), n).unbind())
+                .collect(),
+            keys,
         })
     }
 
@@ -117,18 +137,13 @@ impl PyBatchEnv {
         let truncated = PyArray1::<bool>::zeros(py, n, false);
         let reset_flag = PyArray1::<bool>::zeros(py, n, false);
         {
-            let (mut o, mut r) = (obs.readwrite(), reward.readwrite());
-            let (mut te, mut tr, mut f) = (
-                terminated.readwrite(),
-                truncated.readwrite(),
-                reset_flag.readwrite(),
-            );
+            // SAFETY (each `fresh`): the arrays were made just above and are not yet returned.
             let out = smc::BatchOut {
-                obs: o.as_slice_mut()?,
-                reward: r.as_slice_mut()?,
-                terminated: te.as_slice_mut()?,
-                truncated: tr.as_slice_mut()?,
-                reset_flag: f.as_slice_mut()?,
+                obs: unsafe { fresh(&obs) }?,
+                reward: unsafe { fresh(&reward) }?,
+                terminated: unsafe { fresh(&terminated) }?,
+                truncated: unsafe { fresh(&truncated) }?,
+                reset_flag: unsafe { fresh(&reset_flag) }?,
                 final_obs: &mut self.buf.final_obs,
                 info: &mut self.buf.info,
             };
@@ -250,23 +265,19 @@ impl PyBatchEnv {
             })
             .collect();
         {
-            let mut f64s = Vec::new();
-            let mut bools = Vec::new();
-            let mut ints = Vec::new();
-            for (a, k) in arrays.iter().zip(self.keys.kinds()) {
-                match k {
-                    ColumnKind::F64 => f64s.push(a.downcast::<PyArray1<f64>>()?.readwrite()),
-                    ColumnKind::Bool => bools.push(a.downcast::<PyArray1<bool>>()?.readwrite()),
-                    ColumnKind::Int => ints.push(a.downcast::<PyArray1<i64>>()?.readwrite()),
-                }
-            }
-            let (mut f, mut b, mut i) = (f64s.iter_mut(), bools.iter_mut(), ints.iter_mut());
             let mut cols = Vec::with_capacity(arrays.len());
-            for k in self.keys.kinds() {
+            for (a, k) in arrays.iter().zip(self.keys.kinds()) {
+                // SAFETY (each `fresh`): the arrays were made just above and are not yet returned.
                 cols.push(match k {
-                    ColumnKind::F64 => Column::F64(f.next().unwrap().as_slice_mut()?),
-                    ColumnKind::Bool => Column::Bool(b.next().unwrap().as_slice_mut()?),
-                    ColumnKind::Int => Column::Int(i.next().unwrap().as_slice_mut()?),
+                    ColumnKind::F64 => {
+                        Column::F64(unsafe { fresh(a.downcast::<PyArray1<f64>>()?) }?)
+                    }
+                    ColumnKind::Bool => {
+                        Column::Bool(unsafe { fresh(a.downcast::<PyArray1<bool>>()?) }?)
+                    }
+                    ColumnKind::Int => {
+                        Column::Int(unsafe { fresh(a.downcast::<PyArray1<i64>>()?) }?)
+                    }
                 });
             }
             self.keys
@@ -274,8 +285,8 @@ impl PyBatchEnv {
                 .map_err(py_err)?;
         }
         let d = PyDict::new(py);
-        for (name, a) in self.keys.names().iter().zip(arrays) {
-            d.set_item(name, a)?;
+        for (key, a) in self.key_strings.iter().zip(arrays) {
+            d.set_item(key.bind(py), a)?;
         }
         Ok(d)
     }
