@@ -44,9 +44,10 @@ fn contiguous<T: numpy::Element + Copy + Into<f64>>(
     if !a.is_c_contiguous() {
         return None;
     }
-    // SAFETY: the values are copied out at once while the GIL is held, so no Python code runs
-    // meanwhile, and no Rust borrow of a caller's array is alive here to alias (numpy's borrow
-    // tracking, which would check that, costs as much as the rest of this conversion).
+    // SAFETY: the values are copied out at once while the GIL is held, and this crate holds no
+    // borrow of a caller's array. numpy's borrow registry, skipped here, would also catch another
+    // Rust extension writing the array from a thread without the GIL (numpy's own loops are not
+    // in it either); that check costs as much as the rest of this conversion.
     let values = unsafe { a.as_slice() }.ok()?;
     Some((
         values.iter().map(|&x| x.into()).collect(),
