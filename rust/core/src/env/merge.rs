@@ -3,6 +3,8 @@
 //! observation in `observation.rs`, so that the single env and the Rust batch share one
 //! implementation.
 
+use std::sync::Arc;
+
 use serde::{Deserialize, Serialize};
 
 use super::config::{ActionMode, EnvConfig};
@@ -51,7 +53,8 @@ pub struct Transition {
 #[serde(into = "EnvState", try_from = "EnvState")]
 pub struct MergeEnv {
     sim: Simulator,
-    cfg: EnvConfig,
+    /// Shared by the clones of a batch (it never changes after construction).
+    cfg: Arc<EnvConfig>,
     prev_u: f64,
     done: bool,
     /// Scratch: indices of the other vehicles by distance.
@@ -72,7 +75,7 @@ impl From<MergeEnv> for EnvState {
     fn from(e: MergeEnv) -> Self {
         EnvState {
             sim: e.sim,
-            cfg: e.cfg,
+            cfg: Arc::unwrap_or_clone(e.cfg),
             prev_u: e.prev_u,
             done: e.done,
         }
@@ -85,7 +88,7 @@ impl TryFrom<EnvState> for MergeEnv {
         s.cfg.validate()?;
         Ok(MergeEnv {
             sim: s.sim,
-            cfg: s.cfg,
+            cfg: Arc::new(s.cfg),
             prev_u: s.prev_u,
             done: s.done,
             order: Vec::new(),
@@ -101,7 +104,7 @@ impl MergeEnv {
         let sim = Simulator::new(scenario, seed)?;
         Ok(MergeEnv {
             sim,
-            cfg,
+            cfg: Arc::new(cfg),
             prev_u: 0.0,
             done: false,
             order: Vec::new(),

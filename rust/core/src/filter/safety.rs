@@ -2,6 +2,8 @@
 //! the state (the pairwise terms, the effective bounds, α*) and hands the decision to the rule
 //! of its mode (`modes/`).
 
+use std::sync::Arc;
+
 use serde::{Deserialize, Serialize};
 use statrs::distribution::{ContinuousCDF, Normal};
 
@@ -124,7 +126,9 @@ impl Fields for FilterStep {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(into = "FilterState", try_from = "FilterState")]
 pub struct SafetyFilter {
-    pub(super) cfg: FilterConfig,
+    /// Shared by the clones of a batch, like the simulator's scenario: every env reads the same
+    /// cache lines (the configuration never changes after construction).
+    pub(super) cfg: Arc<FilterConfig>,
     /// k·Φ⁻¹(η).
     pub(super) kz: f64,
     rule: RuleState,
@@ -147,7 +151,7 @@ struct FilterState {
 impl From<SafetyFilter> for FilterState {
     fn from(f: SafetyFilter) -> Self {
         FilterState {
-            config: f.cfg,
+            config: *f.cfg,
             rule: f.rule,
         }
     }
@@ -179,7 +183,7 @@ impl SafetyFilter {
     pub(crate) fn from_valid(cfg: FilterConfig) -> Self {
         let z = Normal::standard().inverse_cdf(cfg.eta);
         SafetyFilter {
-            cfg,
+            cfg: Arc::new(cfg),
             kz: cfg.chance.factor() * z,
             rule: RuleState::new(cfg.mode),
             terms: Vec::new(),
