@@ -57,11 +57,15 @@ pub struct MergeEnv {
     cfg: Arc<EnvConfig>,
     prev_u: f64,
     done: bool,
-    /// Scratch: indices of the other vehicles by distance.
-    order: Vec<usize>,
 }
 
-/// What an env's saved state holds (the rest is scratch).
+thread_local! {
+    /// Scratch of the observation: indices of the other vehicles by distance. Per thread rather
+    /// than per env, like the simulator's scratch, so a batch does not stream one per env.
+    static ORDER: std::cell::RefCell<Vec<usize>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// What an env's saved state holds: every field, the configuration by value.
 #[derive(Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct EnvState {
@@ -91,7 +95,6 @@ impl TryFrom<EnvState> for MergeEnv {
             cfg: Arc::new(s.cfg),
             prev_u: s.prev_u,
             done: s.done,
-            order: Vec::new(),
         })
     }
 }
@@ -107,7 +110,6 @@ impl MergeEnv {
             cfg: Arc::new(cfg),
             prev_u: 0.0,
             done: false,
-            order: Vec::new(),
         })
     }
 
@@ -203,13 +205,9 @@ impl MergeEnv {
 
     /// The observation of the current state (the table in `observation.rs`).
     pub fn observe(&mut self, obs: &mut [f32]) {
-        observe(
-            &self.sim,
-            self.prev_u,
-            self.cfg.k_nearest,
-            &mut self.order,
-            obs,
-        );
+        ORDER.with_borrow_mut(|order| {
+            observe(&self.sim, self.prev_u, self.cfg.k_nearest, order, obs)
+        });
     }
 
     fn reward(&self, rec: &StepRecord, success: bool) -> f64 {
