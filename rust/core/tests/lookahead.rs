@@ -298,7 +298,13 @@ fn squeeze_keeps_the_stop_backup_until_it_is_needed() {
     let mut min_d = f64::INFINITY;
     for _ in 0..200 {
         let tr = tracks(&o, 0.05);
-        let d = la.decide(&c, &scene(&e, &tr), lim().bounds(e.v).1, 80);
+        let d = la.decide(
+            &c,
+            &scene(&e, &tr),
+            lim().bounds(e.v).1,
+            80,
+            &mut Work::default(),
+        );
         assert!(d.valid);
         step(&mut e, &mut o, d.u);
         for m in &o {
@@ -344,6 +350,8 @@ fn recursively_feasible_without_noise() {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
     let c = chk();
     let (mut episodes, mut rejected, mut followed_anchor) = (0, 0, 0);
+    // One set of buffers for every decision of every episode, as a batch's thread shares them.
+    let mut work = Work::default();
     for _ in 0..3000 {
         let (mut ego, mut others) = random_world(&mut rng);
         let mut la = Lookahead::default();
@@ -361,7 +369,7 @@ fn recursively_feasible_without_noise() {
                 1 => hi,
                 _ => lo,
             };
-            let d = la.decide(&c, &sc, u0, WINDOW);
+            let d = la.decide(&c, &sc, u0, WINDOW, &mut work);
             if had_backup {
                 assert!(d.valid, "lost the backup at {ego:?} {others:?}: {d:?}");
             }

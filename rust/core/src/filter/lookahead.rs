@@ -593,10 +593,59 @@ const BISECT_TOL: f64 = 1e-4;
 #[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
 pub struct Lookahead {
     commit: Option<(Backup, Window)>,
-    #[serde(skip)]
+}
+
+/// The reused buffers of the look-ahead: one set per thread rather than per filter, so that the
+/// envs of a batch take turns with one set kept warm in the caches instead of streaming a set
+/// each (every buffer is cleared before use: nothing carries over from one env to the next).
+#[derive(Default)]
+struct Buffers {
+    tracks: Vec<Track>,
+    work: Work,
+}
+
+/// The buffers a decision works in: the plan checks' and the candidates' order.
+#[derive(Default)]
+pub struct Work {
     scratch: Scratch,
-    #[serde(skip)]
     order: Vec<(f64, Backup)>,
+}
+
+thread_local! {
+    static BUFFERS: std::cell::RefCell<Buffers> = std::cell::RefCell::new(Buffers::default());
+}
+
+/// Runs `f` with this thread's look-ahead buffers: the tracks to [`predict`] into, and the
+/// decision that the tracks' scene is handed to ([`Decider`]).
+pub fn with_buffers<R>(f: impl FnOnce(&mut Vec<Track>, &mut Decider<'_>) -> R) -> R {
+    BUFFERS.with_borrow_mut(|b| {
+        let Buffers { tracks, work } = b;
+        f(tracks, &mut Decider { work })
+    })
+}
+
+/// The buffers a decision works in, beside the tracks its scene reads.
+pub struct Decider<'a> {
+    work: &'a mut Work,
+}
+
+impl Decider<'_> {
+    /// [`Lookahead::decide`] in these buffers.
+    pub fn decide(
+        &mut self,
+        look: &mut Lookahead,
+        chk: &Check,
+        scene: &Scene<'_>,
+        u0: f64,
+        steps: usize,
+    ) -> Decision {
+        look.decide(chk, scene, u0, steps, self.work)
+    }
+
+    /// [`backup_exists`] in these buffers.
+    pub fn backup_exists(&mut self, chk: &Check, scene: &Scene<'_>, steps: usize) -> bool {
+        backup_exists(chk, scene, steps, &mut self.work.scratch)
+    }
 }
 
 impl Lookahead {
@@ -616,16 +665,16 @@ impl Lookahead {
     }
 
     /// The candidates, the most speed kept first: v_max, each vehicle's speed (fastest first), v_min.
-    fn fill_order(&mut self, lim: &Limits, scene: &Scene<'_>) {
-        self.order.clear();
-        self.order.push((lim.v_max, Backup::Fastest));
+    fn fill_order(lim: &Limits, scene: &Scene<'_>, order: &mut Vec<(f64, Backup)>) {
+        order.clear();
+        order.push((lim.v_max, Backup::Fastest));
         for m in 0..scene.others.len() {
             let b = Backup::Follow(m);
-            self.order.push((b.target(lim, scene), b));
+            order.push((b.target(lim, scene), b));
         }
-        self.order.push((lim.v_min, Backup::Stop));
+        order.push((lim.v_min, Backup::Stop));
         // Stable: ties keep the order above. total_cmp: speeds are finite here.
-        self.order.sort_by(|a, b| b.0.total_cmp(&a.0));
+        order.sort_by(|a, b| b.0.total_cmp(&a.0));
     }
 
     /// The commit that still applies to this scene, with the window left at this step.
@@ -640,8 +689,16 @@ impl Lookahead {
     /// Decides the action: `u0` (the first stage, within the bounds at the current speed) if
     /// some backup is valid after it over `window` steps; else the action closest to `u0` on the
     /// segment towards a valid backup's first action that keeps that backup valid; else, with a
-    /// backup committed, that backup's action; else `u0`, flagged.
-    pub fn decide(&mut self, chk: &Check, scene: &Scene<'_>, u0: f64, steps: usize) -> Decision {
+    /// backup committed, that backup's action; else `u0`, flagged. `work`: buffers
+    /// ([`with_buffers`]).
+    pub fn decide(
+        &mut self,
+        chk: &Check,
+        scene: &Scene<'_>,
+        u0: f64,
+        steps: usize,
+        work: &mut Work,
+    ) -> Decision {
         let window = Window::fresh(steps);
         let lim = chk.limits;
         let live = self.live_commit(scene.others.len());
@@ -654,17 +711,14 @@ impl Lookahead {
                 u0,
                 b.target(&lim, scene),
                 window,
-                &mut self.scratch,
+                &mut work.scratch,
             );
             if pc.valid {
                 return self.accept(u0, b, window, pc);
             }
         }
-        self.fill_order(&lim, scene);
-        let order = std::mem::take(&mut self.order);
-        let decision = self.decide_in(chk, scene, u0, window, live, &order);
-        self.order = order;
-        decision
+        Self::fill_order(&lim, scene, &mut work.order);
+        self.decide_in(chk, scene, u0, window, live, work)
     }
 
     /// Applies `u0` unchanged and commits backup `b` with `window`.
@@ -686,8 +740,10 @@ impl Lookahead {
         u0: f64,
         window: Window,
         live: Option<(Backup, Window)>,
-        order: &[(f64, Backup)],
+        work: &mut Work,
     ) -> Decision {
+        let Work { scratch, order } = work;
+        let order: &[(f64, Backup)] = order;
         let lim = chk.limits;
         // The failed plan that came closest, reported when no plan is valid.
         let mut closest = f64::NEG_INFINITY;
@@ -696,14 +752,14 @@ impl Lookahead {
             if live.is_some_and(|(c, _)| c == b) {
                 continue;
             }
-            let pc = check_plan(chk, scene, u0, target, window, &mut self.scratch);
+            let pc = check_plan(chk, scene, u0, target, window, scratch);
             if pc.valid {
                 return self.accept(u0, b, window, pc);
             }
             closest = closest.max(pc.min_distance);
         }
         if let Some((b, w)) = live {
-            let pc = check_plan(chk, scene, u0, b.target(&lim, scene), w, &mut self.scratch);
+            let pc = check_plan(chk, scene, u0, b.target(&lim, scene), w, scratch);
             if pc.valid {
                 return self.accept(u0, b, w, pc);
             }
@@ -717,12 +773,12 @@ impl Lookahead {
             .chain(order.iter().map(|&(t, b)| (t, b, window)));
         for (target, b, w) in anchors {
             let ub = lim.toward(scene.v, target);
-            let pc = check_plan(chk, scene, ub, target, w, &mut self.scratch);
+            let pc = check_plan(chk, scene, ub, target, w, scratch);
             if !pc.valid {
                 closest = closest.max(pc.min_distance);
                 continue;
             }
-            let (u, pc) = self.bisect(chk, scene, target, w, (ub, pc), u0);
+            let (u, pc) = bisect(chk, scene, target, w, (ub, pc), u0, scratch);
             if best.is_none_or(|(bu, ..)| (u - u0).abs() < (bu - u0).abs()) {
                 best = Some((u, b, w, pc));
             }
@@ -761,31 +817,31 @@ impl Lookahead {
             }
         }
     }
+}
 
-    /// On the segment from `good` (valid) to `u0` (invalid), the valid point closest to `u0`,
-    /// assuming the valid set is an interval (tested).
-    fn bisect(
-        &mut self,
-        chk: &Check,
-        scene: &Scene<'_>,
-        target: f64,
-        window: Window,
-        good: (f64, PlanCheck),
-        u0: f64,
-    ) -> (f64, PlanCheck) {
-        let (mut lo, mut lo_pc) = good;
-        let mut hi = u0;
-        while (hi - lo).abs() > BISECT_TOL {
-            let mid = 0.5 * (lo + hi);
-            let pc = check_plan(chk, scene, mid, target, window, &mut self.scratch);
-            if pc.valid {
-                (lo, lo_pc) = (mid, pc);
-            } else {
-                hi = mid;
-            }
+/// On the segment from `good` (valid) to `u0` (invalid), the valid point closest to `u0`,
+/// assuming the valid set is an interval (tested).
+fn bisect(
+    chk: &Check,
+    scene: &Scene<'_>,
+    target: f64,
+    window: Window,
+    good: (f64, PlanCheck),
+    u0: f64,
+    scratch: &mut Scratch,
+) -> (f64, PlanCheck) {
+    let (mut lo, mut lo_pc) = good;
+    let mut hi = u0;
+    while (hi - lo).abs() > BISECT_TOL {
+        let mid = 0.5 * (lo + hi);
+        let pc = check_plan(chk, scene, mid, target, window, scratch);
+        if pc.valid {
+            (lo, lo_pc) = (mid, pc);
+        } else {
+            hi = mid;
         }
-        (lo, lo_pc)
     }
+    (lo, lo_pc)
 }
 
 /// Whether some backup is valid at the scene by its own first action over `window` steps: the

@@ -135,9 +135,6 @@ pub struct SafetyFilter {
     pub(super) terms: Vec<PairTerm>,
     /// The bounds of the last call: (lo, hi).
     pub(super) bounds: (f64, f64),
-    /// Scratch of [`Self::backup_exists`].
-    tracks: Vec<lookahead::Track>,
-    scratch: lookahead::Scratch,
 }
 
 /// What a filter's saved state holds: the rest is derived (k·Φ⁻¹(η)) or the last call's output.
@@ -188,8 +185,6 @@ impl SafetyFilter {
             rule: RuleState::new(cfg.mode),
             terms: Vec::new(),
             bounds: (cfg.u_min, cfg.u_max),
-            tracks: Vec::new(),
-            scratch: lookahead::Scratch::default(),
         }
     }
 
@@ -234,20 +229,21 @@ impl SafetyFilter {
     /// Whether some backup maneuver is valid at the input's state by its own first action
     /// (docs/design.md, "Look-ahead"): the randomized scenarios' start rule. No rule state is
     /// touched.
-    pub fn backup_exists(&mut self, inp: &FilterInput<'_>) -> bool {
+    pub fn backup_exists(&self, inp: &FilterInput<'_>) -> bool {
         let z = self.kz / self.cfg.chance.factor();
-        let (ego, v) = lookahead::predict(inp, z, self.cfg.dt, &mut self.tracks);
-        let scene = lookahead::Scene {
-            ego,
-            v,
-            others: &self.tracks,
-        };
-        lookahead::backup_exists(
-            &lookahead::Check::of(&self.cfg),
-            &scene,
-            self.cfg.backup_steps(),
-            &mut self.scratch,
-        )
+        lookahead::with_buffers(|tracks, decider| {
+            let (ego, v) = lookahead::predict(inp, z, self.cfg.dt, tracks);
+            let scene = lookahead::Scene {
+                ego,
+                v,
+                others: tracks,
+            };
+            decider.backup_exists(
+                &lookahead::Check::of(&self.cfg),
+                &scene,
+                self.cfg.backup_steps(),
+            )
+        })
     }
 
     /// The exact smallest feasible α at a state, without filtering (no rule state is touched).

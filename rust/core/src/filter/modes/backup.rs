@@ -3,15 +3,13 @@
 //! (docs/design.md, "Look-ahead"; the prediction and the check are in `filter/lookahead.rs`).
 
 use super::{Adaptive, Context, Rule};
-use crate::filter::lookahead::{self, Check, Lookahead, Scene, Track};
+use crate::filter::lookahead::{self, Check, Lookahead, Scene};
 use crate::filter::safety::FilterStep;
 
 #[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
 pub struct Backup {
-    /// The committed backup and the look-ahead's buffers.
+    /// The committed backup (the look-ahead's buffers are per thread: [`lookahead::with_buffers`]).
     look: Lookahead,
-    #[serde(skip)]
-    tracks: Vec<Track>,
 }
 
 impl Rule for Backup {
@@ -19,15 +17,21 @@ impl Rule for Backup {
 
     fn decide(&mut self, ctx: &Context<'_>) -> FilterStep {
         let first = Adaptive.decide(ctx);
-        let (ego, v) = lookahead::predict(ctx.input, ctx.z(), ctx.cfg.dt, &mut self.tracks);
-        let scene = Scene {
-            ego,
-            v,
-            others: &self.tracks,
-        };
-        let d = self
-            .look
-            .decide(&Check::of(ctx.cfg), &scene, first.u, ctx.cfg.backup_steps());
+        let d = lookahead::with_buffers(|tracks, decider| {
+            let (ego, v) = lookahead::predict(ctx.input, ctx.z(), ctx.cfg.dt, tracks);
+            let scene = Scene {
+                ego,
+                v,
+                others: tracks,
+            };
+            decider.decide(
+                &mut self.look,
+                &Check::of(ctx.cfg),
+                &scene,
+                first.u,
+                ctx.cfg.backup_steps(),
+            )
+        });
         FilterStep {
             u: d.u,
             active: d.u != ctx.clipped(),
