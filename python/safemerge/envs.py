@@ -189,6 +189,18 @@ def render_fps(core) -> int:
     return round(1.0 / core.filter_config["dt"])
 
 
+def _add_masks(info: dict, mask_keys: Sequence[str], was_reset: np.ndarray) -> dict:
+    """Gymnasium's vector info convention: every key has a "_key" mask (`mask_keys`, in the
+    order of the keys) of the envs it holds; envs autoreset at this step carry no step
+    information. Gymnasium's vector wrappers update a mask in place, so each key gets its own:
+    a row of one block."""
+    masks = np.empty((len(mask_keys), len(was_reset)), dtype=np.bool_)
+    np.logical_not(was_reset, out=masks)
+    for key, mask in zip(mask_keys, masks):
+        info[key] = mask
+    return info
+
+
 def _seed_from(rng: np.random.Generator) -> int:
     return int(rng.integers(0, 2**63 - 1))
 
@@ -338,14 +350,7 @@ class SafeMergeVectorEnv(VectorEnv):
         if self._needs_reset:
             raise ResetNeeded("Cannot call env.step() before calling env.reset()")
         obs, reward, terminated, truncated, _final, was_reset, info = self._core.step(actions)
-        # Gymnasium's vector info convention: every key has a "_key" mask of the envs it holds.
-        # Envs that were autoreset at this step carry no step information. Gymnasium's vector
-        # wrappers update a mask in place, so each key gets its own: a row of one block.
-        masks = np.empty((len(self._mask_keys), self.num_envs), dtype=np.bool_)
-        np.logical_not(was_reset, out=masks)
-        for key, mask in zip(self._mask_keys, masks):
-            info[key] = mask
-        return obs, reward, terminated, truncated, info
+        return obs, reward, terminated, truncated, _add_masks(info, self._mask_keys, was_reset)
 
     def render(self):
         """A tuple of every sub-env's RGB frame (render_mode="rgb_array"), as SyncVectorEnv does."""

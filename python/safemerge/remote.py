@@ -20,7 +20,7 @@ from gymnasium.error import ResetNeeded
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from .envs import SafeMergeEnv, SafeMergeVectorEnv, _seed_from, _vector_reset_arguments
+from .envs import SafeMergeEnv, SafeMergeVectorEnv, _add_masks, _seed_from, _vector_reset_arguments
 
 # Observation and action uids of a world (the server's `world.rs`): the first six observations,
 # then one per info key.
@@ -196,12 +196,8 @@ class RemoteVectorEnv(VectorEnv):
         if self._needs_reset:
             raise ResetNeeded("Cannot call env.step() before calling env.reset()")
         out = self._world.step(_actions(self._world, actions), self._step_uids)
-        valid = ~out[_RESET]
-        info = {}
-        for key, value in out.items():
-            if key not in _NOT_INFO:
-                info[key] = value
-                info["_" + key] = valid.copy()
+        info = {key: value for key, value in out.items() if key not in _NOT_INFO}
+        info = _add_masks(info, ["_" + key for key in info], out[_RESET])
         return out[_OBS], out[_REWARD], out[_TERMINATED], out[_TRUNCATED], info
 
     def close_extras(self, **kwargs):
