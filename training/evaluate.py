@@ -216,12 +216,15 @@ def evaluate(
     scenario: str = "random",
     force: bool = False,
     ray: bool = False,
+    ray_address: Optional[str] = None,
 ) -> list[dict]:
     """Run the matrix and return its rows; with `out`, also write CSV, JSON and plots there
     (matplotlib needed, and no earlier results in `out` unless `force`: both checked first).
     `example` (a policy name or model path, default the last of policies + models) is the
-    policy of the example-episode plot. `ray=True`: the episodes run as Ray tasks (connect
-    first; training/ray_eval.py), the same rows bit for bit."""
+    policy of the example-episode plot. `ray=True`: the episodes run as Ray tasks
+    (training/ray_eval.py), the same rows bit for bit; unless this process is connected to Ray
+    already, it connects after the checks above, to `ray_address` (None: $RAY_ADDRESS or a
+    local Ray)."""
     specs = list(policies) + [str(m) for m in models]
     if not specs:
         raise ValueError("nothing to evaluate: give at least one policy or model")
@@ -238,8 +241,10 @@ def evaluate(
         names.append(name if seen[name] == 1 else f"{name}#{seen[name]}")
     # Each cell gets a fresh policy (the random one re-seeded), so every cell sees the same actions.
     if ray:
-        from training.ray_eval import ray_rows
+        from safemerge.scale import connect
+        from training.ray_eval import RUNTIME_ENV, ray_rows
 
+        connect(ray_address, runtime_env=RUNTIME_ENV)
         rows = ray_rows(specs, names, filters, episodes, seed, scenario)
     else:
         rows = [run_cell(replace(make_policy(s, seed, scenario), name=n), f, episodes, seed, scenario) for s, n in zip(specs, names) for f in filters]
@@ -268,17 +273,9 @@ def main(argv=None) -> int:
     if not args.policies and not args.models:
         p.error("nothing to evaluate: give --policies or --models")
     try:
-        if args.ray is not None:
-            # The output checks come before a connection that may take seconds to fail.
-            require_extra("matplotlib", "plot", "the evaluation's plots")
-            refuse_overwrite(output_files(args.out), args.force)
-            from safemerge.scale import connect
-            from training.ray_eval import RUNTIME_ENV
-
-            connect(args.ray or None, runtime_env=RUNTIME_ENV)
         rows = evaluate(
             args.policies, args.models, args.filters, args.episodes, args.seed, args.out, args.example, args.scenario,
-            args.force, args.ray is not None,
+            args.force, args.ray is not None, args.ray or None,
         )
     except USAGE_ERRORS as e:  # a bad scenario or model file, an earlier run in --out, a missing extra, an unreachable Ray
         p.exit(2, f"{p.prog}: error: {e}\n")
