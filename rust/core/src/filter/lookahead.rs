@@ -616,35 +616,15 @@ thread_local! {
 }
 
 /// Runs `f` with this thread's look-ahead buffers: the tracks to [`predict`] into, and the
-/// decision that the tracks' scene is handed to ([`Decider`]).
-pub fn with_buffers<R>(f: impl FnOnce(&mut Vec<Track>, &mut Decider<'_>) -> R) -> R {
-    BUFFERS.with_borrow_mut(|b| {
-        let Buffers { tracks, work } = b;
-        f(tracks, &mut Decider { work })
-    })
+/// [`Work`] that a decision on those tracks' scene works in.
+pub fn with_buffers<R>(f: impl FnOnce(&mut Vec<Track>, &mut Work) -> R) -> R {
+    BUFFERS.with_borrow_mut(|b| f(&mut b.tracks, &mut b.work))
 }
 
-/// The buffers a decision works in, beside the tracks its scene reads.
-pub struct Decider<'a> {
-    work: &'a mut Work,
-}
-
-impl Decider<'_> {
-    /// [`Lookahead::decide`] in these buffers.
-    pub fn decide(
-        &mut self,
-        look: &mut Lookahead,
-        chk: &Check,
-        scene: &Scene<'_>,
-        u0: f64,
-        steps: usize,
-    ) -> Decision {
-        look.decide(chk, scene, u0, steps, self.work)
-    }
-
+impl Work {
     /// [`backup_exists`] in these buffers.
     pub fn backup_exists(&mut self, chk: &Check, scene: &Scene<'_>, steps: usize) -> bool {
-        backup_exists(chk, scene, steps, &mut self.work.scratch)
+        backup_exists(chk, scene, steps, &mut self.scratch)
     }
 }
 

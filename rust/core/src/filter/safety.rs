@@ -231,14 +231,14 @@ impl SafetyFilter {
     /// touched.
     pub fn backup_exists(&self, inp: &FilterInput<'_>) -> bool {
         let z = self.kz / self.cfg.chance.factor();
-        lookahead::with_buffers(|tracks, decider| {
+        lookahead::with_buffers(|tracks, work| {
             let (ego, v) = lookahead::predict(inp, z, self.cfg.dt, tracks);
             let scene = lookahead::Scene {
                 ego,
                 v,
                 others: tracks,
             };
-            decider.backup_exists(
+            work.backup_exists(
                 &lookahead::Check::of(&self.cfg),
                 &scene,
                 self.cfg.backup_steps(),

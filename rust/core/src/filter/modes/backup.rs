@@ -17,19 +17,19 @@ impl Rule for Backup {
 
     fn decide(&mut self, ctx: &Context<'_>) -> FilterStep {
         let first = Adaptive.decide(ctx);
-        let d = lookahead::with_buffers(|tracks, decider| {
+        let d = lookahead::with_buffers(|tracks, work| {
             let (ego, v) = lookahead::predict(ctx.input, ctx.z(), ctx.cfg.dt, tracks);
             let scene = Scene {
                 ego,
                 v,
                 others: tracks,
             };
-            decider.decide(
-                &mut self.look,
+            self.look.decide(
                 &Check::of(ctx.cfg),
                 &scene,
                 first.u,
                 ctx.cfg.backup_steps(),
+                work,
             )
         });
         FilterStep {
