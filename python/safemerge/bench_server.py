@@ -80,14 +80,19 @@ def _python_client_seconds(addr, num_envs, steps):
     world = conn.send(pb.CreateWorldRequest(settings={"num_envs": tensor_utils.pack_tensor(num_envs)})).world_name
     specs = conn.send(pb.JoinWorldRequest(world_name=world)).specs
     req = _step_request(specs)
-    for _ in range(max(10, steps // 10)):
-        conn.send(req)
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        conn.send(req)
-    dt = (time.perf_counter() - t0) / steps
+    dt = _seconds_per_call(lambda: conn.send(req), steps, max(10, steps // 10))
     conn.close()
     return dt
+
+
+def _seconds_per_call(call, steps, warmup):
+    """Seconds per call of `call`, over `steps` calls after `warmup` untimed ones."""
+    for _ in range(warmup):
+        call()
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        call()
+    return (time.perf_counter() - t0) / steps
 
 
 def _gym_seconds(num_envs, steps, **server):
@@ -99,12 +104,7 @@ def _gym_seconds(num_envs, steps, **server):
     venv = gym.make_vec("SafeMerge-v0", num_envs=num_envs, vectorization_mode="vector_entry_point", **server)
     venv.reset(seed=0)
     a = np.zeros((num_envs, 1))
-    for _ in range(max(5, steps // 10)):
-        venv.step(a)
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        venv.step(a)
-    dt = (time.perf_counter() - t0) / steps
+    dt = _seconds_per_call(lambda: venv.step(a), steps, max(5, steps // 10))
     venv.close()
     return dt
 
