@@ -223,6 +223,67 @@ fn a_parallel_batch_is_the_single_envs_too() {
 
 /// A masked reset resets the masked envs and writes the current observation of the others
 /// (what their last step wrote), so the whole buffer holds the batch's observation.
+/// The info columns a step writes (`InfoOut::Columns`, what the vector envs return) hold the
+/// values of the rows a twin batch writes (`InfoOut::Rows`), bit for bit, for a selection of
+/// keys out of their order, on one thread (n = 5) and split across the pool's chunks (n = 700).
+#[test]
+fn info_columns_written_by_the_step_are_the_rows() {
+    use safemerge_core::env::{Column, InfoKeys, InfoOut};
+    let chosen = ["success", "backup", "u_safe", "collision", "min_distance"];
+    let keys = InfoKeys::select(&chosen).unwrap();
+    let field = |name: &str| StepInfo::names().iter().position(|n| *n == name).unwrap();
+    for n in [5usize, 700] {
+        let mut scn = Scenario::named("random").unwrap();
+        scn.filter.mode = FilterMode::Backup;
+        let mut rows =
+            BatchEnv::new(n, scn.clone(), EnvConfig::default(), 7, Autoreset::SameStep).unwrap();
+        let mut cols = BatchEnv::new(n, scn, EnvConfig::default(), 7, Autoreset::SameStep).unwrap();
+        let (mut rb, mut cb) = (rows.buffers(), cols.buffers());
+        let (mut success, mut backup, mut u, mut collision, mut dist) = (
+            vec![true; n],
+            vec![-1i64; n],
+            vec![f64::NAN; n],
+            vec![true; n],
+            vec![f64::NAN; n],
+        );
+        let mut steps_with_success = 0;
+        for k in 0..120 {
+            let actions: Vec<f64> = (0..n)
+                .map(|i| ((i * 7 + k * 3) % 11) as f64 / 5.0 - 1.0)
+                .collect();
+            rows.step(&actions, rb.out()).unwrap();
+            let out = cb.out();
+            let info = InfoOut::Columns(
+                &keys,
+                vec![
+                    Column::Bool(&mut success),
+                    Column::Int(&mut backup),
+                    Column::F64(&mut u),
+                    Column::Bool(&mut collision),
+                    Column::F64(&mut dist),
+                ],
+            );
+            cols.step(&actions, safemerge_core::BatchOut { info, ..out })
+                .unwrap();
+            assert_eq!(cb.obs, rb.obs, "n = {n}, step {k}");
+            for (i, r) in rb.info.iter().enumerate() {
+                let want = info_bits(r);
+                let what = format!("n = {n}, step {k}, env {i}");
+                assert_eq!(success[i] as u64, want[field("success")], "{what}");
+                assert_eq!(backup[i] as u64, want[field("backup")], "{what}");
+                assert_eq!(u[i].to_bits(), want[field("u_safe")], "{what}");
+                assert_eq!(collision[i] as u64, want[field("collision")], "{what}");
+                assert_eq!(dist[i].to_bits(), want[field("min_distance")], "{what}");
+            }
+            steps_with_success += usize::from(success.iter().any(|&s| s));
+        }
+        assert!(
+            steps_with_success > 0,
+            "n = {n}: no episode succeeded, the bools went untested"
+        );
+    }
+}
+
 #[test]
 fn a_masked_reset_writes_every_row() {
     let scn = Scenario::named("random").unwrap();

@@ -11,7 +11,7 @@ use crate::env::{env_parts, render_array};
 use crate::error::py_err;
 use crate::sim::record_dict;
 use safemerge_core as smc;
-use smc::env::{Column, ColumnKind, InfoKeys};
+use smc::env::{Column, ColumnKind, InfoKeys, InfoOut};
 
 /// N envs stepped in one call into the core, in parallel, with the GIL released (the core of
 /// the Gymnasium vector env and the SB3 VecEnv). Env i of a batch seeded with s is the single
@@ -20,13 +20,11 @@ use smc::env::{Column, ColumnKind, InfoKeys};
 #[pyclass(module = "safemerge._core", name = "BatchEnv")]
 pub struct PyBatchEnv {
     inner: smc::BatchEnv,
-    /// The core's buffers of what does not go to Python as it is: `info` rows (returned as
-    /// columns) and `final_obs` (returned only under "same_step"). The rest of a step is written
-    /// straight into the numpy arrays returned.
+    /// The core's buffers of what does not go to Python as it is: `final_obs` (returned only
+    /// under "same_step") and the observation of a reset. A step writes the rest, the chosen
+    /// info keys' columns included, straight into the numpy arrays it returns.
     buf: smc::BatchBuffers,
     keys: InfoKeys,
-    /// Scratch of [`InfoKeys::write`], kept from step to step.
-    scratch: Vec<u64>,
     /// The keys' Python strings (a key made from a `&str` is a new string every step).
     key_strings: Vec<Py<PyString>>,
 }
@@ -42,6 +40,27 @@ unsafe fn fresh<'a, T: numpy::Element, D: numpy::ndarray::Dimension>(
     array: &'a Bound<'_, numpy::PyArray<T, D>>,
 ) -> PyResult<&'a mut [T]> {
     Ok(array.as_slice_mut()?)
+}
+
+/// The memory of `arrays` (made by [`PyBatchEnv::info_arrays`] for `keys`) as the core's columns.
+///
+/// # Safety
+/// As [`fresh`], for every array.
+unsafe fn info_columns<'a, 'py>(
+    arrays: &'a [Bound<'py, PyAny>],
+    keys: &InfoKeys,
+) -> PyResult<Vec<Column<'a>>> {
+    arrays
+        .iter()
+        .zip(keys.kinds())
+        .map(|(a, k)| {
+            Ok(match k {
+                ColumnKind::F64 => Column::F64(fresh(a.downcast::<PyArray1<f64>>()?)?),
+                ColumnKind::Bool => Column::Bool(fresh(a.downcast::<PyArray1<bool>>()?)?),
+                ColumnKind::Int => Column::Int(fresh(a.downcast::<PyArray1<i64>>()?)?),
+            })
+        })
+        .collect()
 }
 
 #[pymethods]
@@ -73,7 +92,6 @@ impl PyBatchEnv {
         Ok(PyBatchEnv {
             inner,
             buf,
-            scratch: Vec::new(),
             key_strings: keys
                 .names()
                 .iter()
@@ -136,8 +154,10 @@ impl PyBatchEnv {
         let terminated = PyArray1::<bool>::zeros(py, n, false);
         let truncated = PyArray1::<bool>::zeros(py, n, false);
         let reset_flag = PyArray1::<bool>::zeros(py, n, false);
+        let info = self.info_arrays(py);
         {
-            // SAFETY (each `fresh`): the arrays were made just above and are not yet returned.
+            // SAFETY (each `fresh`, here and in `info_columns`): the arrays were made just above
+            // and are not yet returned.
             let out = smc::BatchOut {
                 obs: unsafe { fresh(&obs) }?,
                 reward: unsafe { fresh(&reward) }?,
@@ -145,7 +165,7 @@ impl PyBatchEnv {
                 truncated: unsafe { fresh(&truncated) }?,
                 reset_flag: unsafe { fresh(&reset_flag) }?,
                 final_obs: &mut self.buf.final_obs,
-                info: &mut self.buf.info,
+                info: InfoOut::Columns(&self.keys, unsafe { info_columns(&info, &self.keys) }?),
             };
             let inner = &mut self.inner;
             py.allow_threads(|| inner.step(&a, out)).map_err(py_err)?;
@@ -156,15 +176,11 @@ impl PyBatchEnv {
             }
             smc::Autoreset::NextStep => None,
         };
-        Ok((
-            obs,
-            reward,
-            terminated,
-            truncated,
-            final_obs,
-            reset_flag,
-            self.info_dict(py)?,
-        ))
+        let d = PyDict::new(py);
+        for (key, a) in self.key_strings.iter().zip(info) {
+            d.set_item(key.bind(py), a)?;
+        }
+        Ok((obs, reward, terminated, truncated, final_obs, reset_flag, d))
     }
 
     /// A top-down RGB picture of env `index`, shape (H, W, 3), uint8.
@@ -252,10 +268,10 @@ impl PyBatchEnv {
 
 impl PyBatchEnv {
     /// The chosen info keys of the last step, each a new array written in one pass over the rows.
-    fn info_dict<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+    /// One fresh zeroed array per chosen info key, in key order.
+    fn info_arrays<'py>(&self, py: Python<'py>) -> Vec<Bound<'py, PyAny>> {
         let n = self.inner.len();
-        let arrays: Vec<Bound<'py, PyAny>> = self
-            .keys
+        self.keys
             .kinds()
             .iter()
             .map(|k| match k {
@@ -263,32 +279,7 @@ impl PyBatchEnv {
                 ColumnKind::Bool => PyArray1::<bool>::zeros(py, n, false).into_any(),
                 ColumnKind::Int => PyArray1::<i64>::zeros(py, n, false).into_any(),
             })
-            .collect();
-        {
-            let mut cols = Vec::with_capacity(arrays.len());
-            for (a, k) in arrays.iter().zip(self.keys.kinds()) {
-                // SAFETY (each `fresh`): the arrays were made just above and are not yet returned.
-                cols.push(match k {
-                    ColumnKind::F64 => {
-                        Column::F64(unsafe { fresh(a.downcast::<PyArray1<f64>>()?) }?)
-                    }
-                    ColumnKind::Bool => {
-                        Column::Bool(unsafe { fresh(a.downcast::<PyArray1<bool>>()?) }?)
-                    }
-                    ColumnKind::Int => {
-                        Column::Int(unsafe { fresh(a.downcast::<PyArray1<i64>>()?) }?)
-                    }
-                });
-            }
-            self.keys
-                .write(&self.buf.info, &mut cols, &mut self.scratch)
-                .map_err(py_err)?;
-        }
-        let d = PyDict::new(py);
-        for (key, a) in self.key_strings.iter().zip(arrays) {
-            d.set_item(key.bind(py), a)?;
-        }
-        Ok(d)
+            .collect()
     }
 
     fn obs_array<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f32>>> {

@@ -69,8 +69,6 @@ pub struct World {
     specs: ActionObservationSpecs,
     /// Every info key, in the core's order (uids from `FIRST_INFO` on).
     info_keys: InfoKeys,
-    /// Reused by [`InfoKeys::write`] from step to step.
-    info_scratch: Vec<u64>,
     /// The next step starts a sequence (returns the current observation, ignores the actions).
     pending: bool,
 }
@@ -190,7 +188,6 @@ impl World {
             buf,
             specs,
             info_keys,
-            info_scratch: Vec::new(),
             pending: true,
         };
         w.start_sequence(None);
@@ -365,11 +362,7 @@ impl World {
                     let j = (uid - FIRST_INFO) as usize;
                     let cols = match &mut columns {
                         Some(c) => c,
-                        None => columns.insert(info_columns(
-                            &self.info_keys,
-                            &b.info,
-                            &mut self.info_scratch,
-                        )?),
+                        None => columns.insert(info_columns(&self.info_keys, &b.info)?),
                     };
                     match std::mem::replace(&mut cols[j], InfoColumn::F64(Vec::new())) {
                         InfoColumn::F64(x) => tensor::doubles(&[n], x),
@@ -392,11 +385,7 @@ enum InfoColumn {
 }
 
 /// Every info key's column, written by the core's [`InfoKeys::write`] (the bindings' path).
-fn info_columns(
-    keys: &InfoKeys,
-    rows: &[StepInfo],
-    scratch: &mut Vec<u64>,
-) -> Result<Vec<InfoColumn>, RpcError> {
+fn info_columns(keys: &InfoKeys, rows: &[StepInfo]) -> Result<Vec<InfoColumn>, RpcError> {
     let n = rows.len();
     let mut owned: Vec<InfoColumn> = keys
         .kinds()
@@ -415,7 +404,7 @@ fn info_columns(
             InfoColumn::Int(x) => Column::Int(x),
         })
         .collect();
-    keys.write(rows, &mut cols, scratch)?;
+    keys.write(rows, &mut cols)?;
     Ok(owned)
 }
 

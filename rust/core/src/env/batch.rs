@@ -4,6 +4,7 @@
 use rayon::prelude::*;
 
 use super::config::EnvConfig;
+use super::info_columns::{Column, InfoKeys};
 use super::merge::{MergeEnv, StepInfo, Transition};
 use crate::error::{Error, Result};
 use crate::world::Scenario;
@@ -29,7 +30,61 @@ pub struct BatchOut<'a> {
     pub final_obs: &'a mut [f32],
     /// Whether row i of `final_obs` is set (SameStep), or whether env i was reset at this step (NextStep).
     pub reset_flag: &'a mut [bool],
-    pub info: &'a mut [StepInfo],
+    pub info: InfoOut<'a>,
+}
+
+/// Where a batch step writes each env's [`StepInfo`].
+pub enum InfoOut<'a> {
+    /// Row i is env i's info.
+    Rows(&'a mut [StepInfo]),
+    /// The chosen keys' columns (in the order of [`InfoKeys::names`], N rows each), written by
+    /// the thread that steps each env: what a vector env returns. One pass over the rows
+    /// afterwards, on one thread, cost a quarter of the parallel step at N = 4096.
+    Columns(&'a InfoKeys, Vec<Column<'a>>),
+}
+
+impl<'a> InfoOut<'a> {
+    fn check(&self, n: usize) -> Result<()> {
+        match self {
+            InfoOut::Rows(r) if r.len() != n => Err(Error::shape(
+                "info",
+                format!("{} rows", r.len()),
+                format!("{n} rows"),
+            )),
+            InfoOut::Rows(_) => Ok(()),
+            InfoOut::Columns(keys, cols) => keys.check_columns(cols, n),
+        }
+    }
+
+    /// Row `i` := `info`.
+    #[inline]
+    fn set(&mut self, i: usize, info: &StepInfo) {
+        match self {
+            InfoOut::Rows(r) => r[i] = *info,
+            InfoOut::Columns(keys, cols) => keys.write_row(info, cols, i),
+        }
+    }
+
+    /// Cut into consecutive pieces of `size` rows, `pieces` of them (the batch's chunks).
+    fn into_chunks(self, size: usize, pieces: usize) -> Vec<InfoOut<'a>> {
+        match self {
+            InfoOut::Rows(r) => r.chunks_mut(size).map(InfoOut::Rows).collect(),
+            InfoOut::Columns(keys, cols) => {
+                let mut parts: Vec<Vec<Column<'a>>> = (0..pieces)
+                    .map(|_| Vec::with_capacity(cols.len()))
+                    .collect();
+                for col in cols {
+                    for (part, piece) in parts.iter_mut().zip(col.into_chunks(size)) {
+                        part.push(piece);
+                    }
+                }
+                parts
+                    .into_iter()
+                    .map(|c| InfoOut::Columns(keys, c))
+                    .collect()
+            }
+        }
+    }
 }
 
 /// Owned output buffers sized for one batch; [`BatchBuffers::out`] lends them to [`BatchEnv::step`].
@@ -65,7 +120,7 @@ impl BatchBuffers {
             truncated: &mut self.truncated,
             final_obs: &mut self.final_obs,
             reset_flag: &mut self.reset_flag,
-            info: &mut self.info,
+            info: InfoOut::Rows(&mut self.info),
         }
     }
 }
@@ -232,15 +287,17 @@ impl BatchEnv {
             ("terminated", out.terminated.len(), 1),
             ("truncated", out.truncated.len(), 1),
             ("reset_flag", out.reset_flag.len(), 1),
-            ("info", out.info.len(), 1),
         ] {
             self.check_len(f, len, per)?;
         }
+        out.info.check(n)?;
         let (d, a, mode) = (self.obs_dim, self.act_dim, self.autoreset);
         let threads = rayon::current_num_threads().max(1);
         let chunk = n.div_ceil(threads * 4).max(MIN_PER_TASK);
         let work =
-            |(((((((envs, act), obs), fin), rew), term), trunc), (flag, info)): ChunkRefs<'_>| {
+            |(((((((envs, act), obs), fin), rew), term), trunc), (flag, mut info)): ChunkRefs<
+                '_,
+            >| {
                 for (i, e) in envs.iter_mut().enumerate() {
                     let o = &mut obs[i * d..(i + 1) * d];
                     let row = step_one(
@@ -253,7 +310,7 @@ impl BatchEnv {
                     rew[i] = row.0.reward;
                     term[i] = row.0.terminated;
                     trunc[i] = row.0.truncated;
-                    info[i] = row.0.info;
+                    info.set(i, &row.0.info);
                     flag[i] = row.1;
                 }
             };
@@ -273,11 +330,12 @@ impl BatchEnv {
                     ),
                     &mut *out.truncated,
                 ),
-                (&mut *out.reset_flag, &mut *out.info),
+                (&mut *out.reset_flag, out.info),
             );
             work(refs);
             return Ok(());
         }
+        let info = out.info.into_chunks(chunk, n.div_ceil(chunk));
         self.envs
             .par_chunks_mut(chunk)
             .zip(actions.par_chunks(chunk * a))
@@ -289,7 +347,7 @@ impl BatchEnv {
             .zip(
                 out.reset_flag
                     .par_chunks_mut(chunk)
-                    .zip(out.info.par_chunks_mut(chunk)),
+                    .zip(info.into_par_iter()),
             )
             .for_each(work);
         Ok(())
@@ -310,7 +368,7 @@ type ChunkRefs<'a> = (
         ),
         &'a mut [bool],
     ),
-    (&'a mut [bool], &'a mut [StepInfo]),
+    (&'a mut [bool], InfoOut<'a>),
 );
 
 /// One env's step under an autoreset mode; returns the transition and the reset flag.

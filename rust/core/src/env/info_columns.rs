@@ -1,10 +1,14 @@
 //! A batch's `info` as columns: which of the [`StepInfo`] keys a vector env returns
-//! (`info_keys=`), and one pass over the rows that writes each chosen key into its own column
-//! (the bindings hand in numpy buffers, so nothing is copied twice).
+//! (`info_keys=`), and the write of one env's info into row i of each chosen key's column. The
+//! batch step calls it where each env steps, on the thread that stepped it, into the numpy
+//! buffers the bindings hand in, so nothing is copied twice and no pass runs on one thread.
 
 use super::merge::StepInfo;
 use crate::error::{Error, Result};
 use crate::names::{one_of, Fields, Value};
+
+/// At least the number of [`StepInfo`]'s fields (16), the size of a row's bits on the stack.
+const MAX_FIELDS: usize = 32;
 
 /// The kind of one info column.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -24,8 +28,8 @@ pub enum Column<'a> {
 /// The info keys chosen, in the order given.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct InfoKeys {
-    /// Per field of [`StepInfo`] (in its order), the column it goes to, if chosen.
-    slot: Vec<Option<usize>>,
+    /// Per column, the index of its field in [`StepInfo`]'s order.
+    field: Vec<usize>,
     names: Vec<&'static str>,
     kinds: Vec<ColumnKind>,
 }
@@ -55,8 +59,8 @@ impl InfoKeys {
     /// The keys `keys`, in that order. An unknown or repeated key is an error naming `info_keys`.
     pub fn select<S: AsRef<str>>(keys: &[S]) -> Result<Self> {
         let fields = fields();
-        let mut slot = vec![None; fields.len()];
-        let (mut names, mut kinds) = (Vec::new(), Vec::new());
+        assert!(fields.len() <= MAX_FIELDS, "StepInfo outgrew MAX_FIELDS");
+        let (mut field, mut names, mut kinds) = (Vec::new(), Vec::new(), Vec::new());
         for key in keys {
             let key = key.as_ref();
             let Some(j) = fields.iter().position(|(n, _)| *n == key) else {
@@ -67,18 +71,22 @@ impl InfoKeys {
                     format!("names from {}", one_of(&all)),
                 ));
             };
-            if slot[j].is_some() {
+            if field.contains(&j) {
                 return Err(Error::param(
                     "info_keys",
                     format!("{key:?} (given twice)"),
                     "each name once",
                 ));
             }
-            slot[j] = Some(names.len());
+            field.push(j);
             names.push(fields[j].0);
             kinds.push(fields[j].1);
         }
-        Ok(InfoKeys { slot, names, kinds })
+        Ok(InfoKeys {
+            field,
+            names,
+            kinds,
+        })
     }
 
     /// The chosen keys, in column order.
@@ -91,15 +99,9 @@ impl InfoKeys {
         &self.kinds
     }
 
-    /// Writes row i of `rows` into row i of every column (`cols` in the order of [`Self::names`],
-    /// each of `rows.len()` rows and of its kind); `scratch` is reused from call to call. A
-    /// mismatch is an error and nothing is written.
-    pub fn write(
-        &self,
-        rows: &[StepInfo],
-        cols: &mut [Column<'_>],
-        scratch: &mut Vec<u64>,
-    ) -> Result<()> {
+    /// Checks that `cols` are this selection's columns (in the order of [`Self::names`], each of
+    /// its kind) of `rows` rows each: a mismatch is an error naming the column.
+    pub fn check_columns(&self, cols: &[Column<'_>], rows: usize) -> Result<()> {
         if cols.len() != self.names.len() {
             return Err(Error::shape(
                 "info columns",
@@ -108,44 +110,86 @@ impl InfoKeys {
             ));
         }
         for (c, (col, kind)) in cols.iter().zip(&self.kinds).enumerate() {
-            let (len, k) = match col {
-                Column::F64(x) => (x.len(), ColumnKind::F64),
-                Column::Bool(x) => (x.len(), ColumnKind::Bool),
-                Column::Int(x) => (x.len(), ColumnKind::Int),
-            };
-            if len != rows.len() || k != *kind {
+            let (len, k) = (col.len(), col.kind());
+            if len != rows || k != *kind {
                 return Err(Error::shape(
                     format!("info column {:?}", self.names[c]),
                     format!("{len} rows of {k:?}"),
-                    format!("{} rows of {kind:?}", rows.len()),
+                    format!("{rows} rows of {kind:?}"),
                 ));
             }
         }
-        if self.names.is_empty() {
-            return Ok(());
+        Ok(())
+    }
+
+    /// Writes `info` into row `i` of every column (`cols` as [`Self::check_columns`] accepts,
+    /// with more than `i` rows).
+    #[inline]
+    pub fn write_row(&self, info: &StepInfo, cols: &mut [Column<'_>], i: usize) {
+        // The fields' bits first (a closure this small is inlined into every field's call
+        // site), then one store per column.
+        let mut bits = [0u64; MAX_FIELDS];
+        let mut j = 0;
+        info.visit(&mut |_, v| {
+            bits[j] = v.to_bits();
+            j += 1;
+        });
+        for (col, &j) in cols.iter_mut().zip(&self.field) {
+            col.set_bits(i, bits[j]);
         }
-        // Every field's bits row by row (a branch-free push per field, into reused scratch),
-        // then each chosen column by striding: cheaper than matching each field to its column.
-        let k = self.slot.len();
-        let bits = &mut *scratch;
-        bits.clear();
-        bits.reserve(rows.len() * k);
-        for r in rows {
-            r.visit(&mut |_, v| bits.push(v.to_bits()));
-        }
-        for (j, c) in self.slot.iter().enumerate() {
-            let Some(c) = *c else { continue };
-            let field = bits.iter().skip(j).step_by(k);
-            match &mut cols[c] {
-                Column::F64(x) => x
-                    .iter_mut()
-                    .zip(field)
-                    .for_each(|(x, b)| *x = f64::from_bits(*b)),
-                Column::Bool(x) => x.iter_mut().zip(field).for_each(|(x, b)| *x = *b != 0),
-                Column::Int(x) => x.iter_mut().zip(field).for_each(|(x, b)| *x = *b as i64),
-            }
+    }
+
+    /// Writes row i of `rows` into row i of every column (`cols` in the order of
+    /// [`Self::names`], each of `rows.len()` rows and of its kind). A mismatch is an error and
+    /// nothing is written.
+    pub fn write(&self, rows: &[StepInfo], cols: &mut [Column<'_>]) -> Result<()> {
+        self.check_columns(cols, rows.len())?;
+        for (i, r) in rows.iter().enumerate() {
+            self.write_row(r, cols, i);
         }
         Ok(())
+    }
+}
+
+impl<'a> Column<'a> {
+    pub fn len(&self) -> usize {
+        match self {
+            Column::F64(x) => x.len(),
+            Column::Bool(x) => x.len(),
+            Column::Int(x) => x.len(),
+        }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    pub fn kind(&self) -> ColumnKind {
+        match self {
+            Column::F64(_) => ColumnKind::F64,
+            Column::Bool(_) => ColumnKind::Bool,
+            Column::Int(_) => ColumnKind::Int,
+        }
+    }
+
+    /// Row `i` := the value whose [`Value::to_bits`] are `bits` (of the column's kind, as
+    /// [`InfoKeys::check_columns`] ensures).
+    #[inline]
+    fn set_bits(&mut self, i: usize, bits: u64) {
+        match self {
+            Column::F64(x) => x[i] = f64::from_bits(bits),
+            Column::Bool(x) => x[i] = bits != 0,
+            Column::Int(x) => x[i] = bits as i64,
+        }
+    }
+
+    /// The column cut into consecutive pieces of `size` rows (the last one shorter).
+    pub fn into_chunks(self, size: usize) -> Vec<Column<'a>> {
+        match self {
+            Column::F64(x) => x.chunks_mut(size).map(Column::F64).collect(),
+            Column::Bool(x) => x.chunks_mut(size).map(Column::Bool).collect(),
+            Column::Int(x) => x.chunks_mut(size).map(Column::Int).collect(),
+        }
     }
 }
 
@@ -195,7 +239,6 @@ mod tests {
                 Column::Int(&mut backup),
                 Column::F64(&mut u),
             ],
-            &mut Vec::new(),
         )
         .unwrap();
         assert_eq!(col, [false, true, false, true, false]);
@@ -214,7 +257,6 @@ mod tests {
                     Column::Int(&mut backup),
                     Column::F64(&mut u),
                 ],
-                &mut Vec::new(),
             )
             .is_err());
         assert_eq!(col, [true; 5]);

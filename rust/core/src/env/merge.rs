@@ -28,6 +28,9 @@ pub struct StepInfo {
 }
 
 impl Fields for StepInfo {
+    // Inlined so that a caller's closure is too: the batch step writes the info columns
+    // through it once per env (a constant field index per call site, no call per field).
+    #[inline(always)]
     fn visit(&self, f: &mut impl FnMut(&'static str, Value)) {
         f("u_nominal", self.u_nominal.into());
         self.filter.visit_fields(&mut |_, key, v| f(key, v));

@@ -8,7 +8,7 @@ pub mod keywords;
 pub mod merge;
 pub mod observation;
 
-pub use batch::{Autoreset, BatchBuffers, BatchEnv, BatchOut};
+pub use batch::{Autoreset, BatchBuffers, BatchEnv, BatchOut, InfoOut};
 pub use config::{ActionMode, EnvConfig, RewardConfig};
 pub use info_columns::{Column, ColumnKind, InfoKeys};
 pub use keywords::{Keywords, ENV_KEYWORDS, FILTER_KEYWORDS};

@@ -80,6 +80,7 @@ pub type PlanarStep = Step<Vec2>;
 impl<U> Step<U> {
     /// The decision's fields but the action: `f(record key, info key, value)` each (see
     /// [`FilterStep::visit_fields`]); the same in the 1-D and the planar form.
+    #[inline(always)] // see `StepInfo::visit`
     pub fn visit_decision(&self, f: &mut impl FnMut(&'static str, &'static str, Value)) {
         f("alpha", "alpha", self.alpha.into());
         f("alpha_min", "alpha_min", self.alpha_min.into());
@@ -108,6 +109,7 @@ impl FilterStep {
     /// The one field list of a step: `f(record key, info key, value)` per field, where the record
     /// key names it in simulator step records and rollouts and the info key in an env's `info`
     /// dict. A field added here (in [`Step::visit_decision`]) reaches every such dict and column.
+    #[inline(always)] // see `StepInfo::visit`
     pub fn visit_fields(&self, f: &mut impl FnMut(&'static str, &'static str, Value)) {
         f("u", "u_safe", self.u.into());
         self.visit_decision(f);
