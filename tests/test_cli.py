@@ -42,6 +42,28 @@ def test_bench_runs_every_measurement(capsys):
         assert 0 < lo <= number(median) <= hi or label.startswith("ratio"), label
 
 
+def test_bench_profile_and_dictinfo_commands(capsys):
+    import re
+
+    from safemerge.bench import dictinfo, profile
+
+    # The info keys asked for do not change the step: the same rewards, so the same checksum.
+    profile(["300", "1500", "adaptive"])
+    profile(["300", "1500", "adaptive", ","])
+    out = capsys.readouterr().out.splitlines()
+    sums = [re.search(r"checksum (-?[0-9.]+)", line).group(1) for line in out]
+    assert len(sums) == 2 and sums[0] == sums[1], out
+    assert "info_keys=None" in out[0] and "info_keys=()" in out[1]
+    dictinfo(["0.01", "1"])
+    rows = [line.split("|")[1:-1] for line in capsys.readouterr().out.splitlines()[2:]]
+    assert [(r[0].strip(), r[1].strip()) for r in rows] == [
+        (n, keys) for n in ("1", "16", "256") for keys in ("all", "cost, collision, success, filter_active")
+    ]
+    for r in rows:
+        plain, wrapped, ratio = (float(c.replace(",", "")) for c in r[2:])
+        assert plain > 0 and wrapped > 0 and ratio == pytest.approx(wrapped / plain, abs=0.05 + 0.01 * ratio)
+
+
 def test_render_loads_a_trained_model_by_its_algorithm(tmp_path):
     pytest.importorskip("PIL.Image")
     from stable_baselines3 import PPO, SAC

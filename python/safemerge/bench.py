@@ -345,7 +345,99 @@ def count_region(argv: list[str]) -> None:
     print(f"{which} N={n} filter={filter} info_keys={keys}: {steps} steps, {faults / steps:.1f} minor page faults per step")
 
 
+# --- Timings outside the table: `python -m safemerge.bench profile|dictinfo|rllib-sample ...`. ---
+
+
+def profile(argv: list[str]) -> None:
+    """`profile N STEPS [FILTER] [KEYS]`: the loop of `profile_env STEPS FILTER N`
+    (`rust/core/examples/profile_env.rs`) through `_core.BatchEnv`, its actions and checksum
+    included, so that the two print the same checksum and their times per env-step compare the
+    Rust batch with and without the bindings on the same work."""
+    import safemerge as sm
+
+    n, steps = int(argv[0]), int(argv[1])
+    filter = argv[2] if len(argv) > 2 else "adaptive"
+    keys = None if len(argv) < 4 else tuple(k for k in argv[3].split(",") if k)
+    env = sm.BatchEnv(n, "random", {"mode": filter}, None, 0, "next_step", keys)
+    env.reset(0)
+    rounds = -(-steps // n)
+    i = np.arange(n)
+    actions = [((((k + i) * 7) % 11) / 5.0 - 1.0).reshape(n, 1) for k in range(rounds)]
+    acc, t0 = 0.0, time.perf_counter()
+    for a in actions:
+        acc += env.step(a)[1].sum()
+    dt = time.perf_counter() - t0
+    print(f"{rounds * n} env-steps ({filter}, batch of {n}, info_keys={keys}) through the bindings in {dt:.3f} s: {dt * 1e9 / (rounds * n):.1f} ns/env-step (checksum {acc:.3f})")
+
+
+DICTINFO_KEYS = ("cost", "collision", "success", "filter_active")  # what safemerge.rllib's metrics read
+
+
+def dictinfo(argv: list[str]) -> None:
+    """`dictinfo [SECONDS] [ROUNDS]`: µs per step of the vector env alone and wrapped in Gymnasium's
+    DictInfoToList (which RLlib's env runner wraps every vector env in), at N = 1, 16 and 256,
+    with every info key and with DICTINFO_KEYS; medians of ROUNDS rounds of SECONDS each."""
+    import gymnasium as gym
+    from gymnasium.wrappers.vector import DictInfoToList
+
+    import safemerge  # noqa: F401  (registers the ids)
+
+    seconds = float(argv[0]) if argv else 0.5
+    rounds = int(argv[1]) if len(argv) > 1 else 5
+
+    def us_per_step(env, n: int) -> float:
+        env.reset(seed=0)
+        a = np.zeros((n, 1), np.float32)
+        return 1e6 * n / _timed(lambda: env.step(a), n, seconds)
+
+    print("| N | info keys | vector env, us/step | with DictInfoToList | ratio |\n|---|---|---|---|---|")
+    for n in (1, 16, 256):
+        for keys in (None, DICTINFO_KEYS):
+            kw = {} if keys is None else {"info_keys": keys}
+            make = lambda: gym.make_vec("SafeMerge-v0", num_envs=n, vectorization_mode="vector_entry_point", **kw)  # noqa: E731
+            plain, wrapped = make(), DictInfoToList(make())
+            times = [(us_per_step(plain, n), us_per_step(wrapped, n)) for _ in range(rounds)]
+            a, b = statistics.median(t[0] for t in times), statistics.median(t[1] for t in times)
+            print(f"| {n} | {'all' if keys is None else ', '.join(keys)} | {a:,.1f} | {b:,.1f} | {b / a:.1f} |")
+
+
+def rllib_sample(argv: list[str]) -> None:
+    """`rllib-sample [SAMPLES]`: ms per `sample()` of an RLlib env runner (`ppo_config` with
+    num_env_runners=0: 16 envs x 128 steps), with DICTINFO_KEYS and with every info key, SAMPLES
+    timed samples of each in turn. Starts a local Ray in a temporary folder and removes it."""
+    import shutil
+    import tempfile
+
+    import ray
+
+    from .rllib import ppo_config
+
+    samples = int(argv[0]) if argv else 10
+    tmp = tempfile.mkdtemp(prefix="ray", dir="/tmp")  # short: Ray's socket paths must fit 107 bytes
+    ray.init(num_cpus=2, _temp_dir=tmp, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    try:
+        runners = {}
+        for label, cfg in (("info_keys=" + ",".join(DICTINFO_KEYS), {"info_keys": DICTINFO_KEYS}), ("every info key", {})):
+            algo = ppo_config(env_config=cfg, num_env_runners=0, num_envs_per_runner=16, rollout_fragment_length=128).build_algo()
+            algo.env_runner.sample()
+            runners[label] = (algo, [])
+        for _ in range(samples):
+            for algo, times in runners.values():
+                t0 = time.perf_counter()
+                algo.env_runner.sample()
+                times.append(time.perf_counter() - t0)
+        for label, (algo, times) in runners.items():
+            med, lo, hi = spread(times)
+            print(f"{label}: {med * 1e3:.0f} ms per sample of 16 envs x 128 steps ({lo * 1e3:.0f}-{hi * 1e3:.0f}, {samples} samples)")
+            algo.stop()
+    finally:
+        ray.shutdown()
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
 if __name__ == "__main__":
     import sys
 
-    count_region(sys.argv[1:])
+    commands = {"profile": profile, "dictinfo": dictinfo, "rllib-sample": rllib_sample}
+    command = commands.get(sys.argv[1] if len(sys.argv) > 1 else "", count_region)
+    command(sys.argv[2:] if command is not count_region else sys.argv[1:])
