@@ -267,8 +267,7 @@ impl PyBatchEnv {
 }
 
 impl PyBatchEnv {
-    /// The chosen info keys of the last step, each a new array written in one pass over the rows.
-    /// One fresh zeroed array per chosen info key, in key order.
+    /// One fresh zeroed array per chosen info key, in key order, for the step to write.
     fn info_arrays<'py>(&self, py: Python<'py>) -> Vec<Bound<'py, PyAny>> {
         let n = self.inner.len();
         self.keys

@@ -384,7 +384,8 @@ enum InfoColumn {
     Int(Vec<i64>),
 }
 
-/// Every info key's column, written by the core's [`InfoKeys::write`] (the bindings' path).
+/// Every info key's column, written by the core's [`InfoKeys::write`] (row by row, as the batch
+/// step writes the bindings' columns).
 fn info_columns(keys: &InfoKeys, rows: &[StepInfo]) -> Result<Vec<InfoColumn>, RpcError> {
     let n = rows.len();
     let mut owned: Vec<InfoColumn> = keys

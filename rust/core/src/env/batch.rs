@@ -38,8 +38,9 @@ pub enum InfoOut<'a> {
     /// Row i is env i's info.
     Rows(&'a mut [StepInfo]),
     /// The chosen keys' columns (in the order of [`InfoKeys::names`], N rows each), written by
-    /// the thread that steps each env: what a vector env returns. One pass over the rows
-    /// afterwards, on one thread, cost a quarter of the parallel step at N = 4096.
+    /// the thread that steps each env: what a vector env returns. One pass over the rows after
+    /// the step, on one thread, cost about a quarter of the bindings' step at N = 4096
+    /// (BENCHMARKS.md, "The info columns, written where each env steps").
     Columns(&'a InfoKeys, Vec<Column<'a>>),
 }
 

@@ -7,7 +7,8 @@ use super::merge::StepInfo;
 use crate::error::{Error, Result};
 use crate::names::{one_of, Fields, Value};
 
-/// At least the number of [`StepInfo`]'s fields (16), the size of a row's bits on the stack.
+/// At least the number of [`StepInfo`]'s fields (16; a test keeps it so), the size of a row's
+/// bits on the stack.
 const MAX_FIELDS: usize = 32;
 
 /// The kind of one info column.
@@ -59,7 +60,6 @@ impl InfoKeys {
     /// The keys `keys`, in that order. An unknown or repeated key is an error naming `info_keys`.
     pub fn select<S: AsRef<str>>(keys: &[S]) -> Result<Self> {
         let fields = fields();
-        assert!(fields.len() <= MAX_FIELDS, "StepInfo outgrew MAX_FIELDS");
         let (mut field, mut names, mut kinds) = (Vec::new(), Vec::new(), Vec::new());
         for key in keys {
             let key = key.as_ref();
@@ -202,6 +202,11 @@ impl Default for InfoKeys {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_row_of_bits_holds_every_field() {
+        assert!(fields().len() <= MAX_FIELDS, "{} fields", fields().len());
+    }
 
     #[test]
     fn unknown_and_repeated_keys_name_info_keys_and_the_value() {
