@@ -108,6 +108,34 @@ def test_each_step_of_a_chunked_episode_is_counted_once():
     assert episode_step_infos(second, [first]) == steps
 
 
+def test_the_safety_metrics_need_only_the_info_keys_the_bench_trims_to():
+    # `safemerge.bench`'s DICTINFO_KEYS (and the README's advice for env_config) claim that these
+    # four keys are all SafetyMetrics reads: an episode whose infos hold only them is measured.
+    from ray.rllib.env.single_agent_episode import SingleAgentEpisode
+
+    from safemerge.bench import DICTINFO_KEYS
+    from safemerge.rllib import SAFETY_METRICS, SafetyMetrics
+
+    class Logger:
+        def __init__(self):
+            self.values = {}
+
+        def log_value(self, key, value, **_):
+            self.values[key] = value
+
+    episode = SingleAgentEpisode()
+    episode.add_env_reset(observation=np.zeros(2), infos={})
+    for t in range(4):
+        info = dict(zip(DICTINFO_KEYS, (float(t == 2), False, t == 3, t >= 1)))
+        episode.add_env_step(observation=np.zeros(2), action=0, reward=0.0, infos=info, terminated=t == 3)
+    logger = Logger()
+    SafetyMetrics().on_episode_end(episode=episode, metrics_logger=logger)
+    assert set(logger.values) == set(SAFETY_METRICS)
+    assert logger.values["safety/violation_rate"] == 1.0 and logger.values["safety/mean_cost"] == 0.25
+    assert logger.values["safety/success_rate"] == 1.0 and logger.values["safety/filter_active_share"] == 0.75
+    assert logger.values["safety/collision_rate"] == 0.0
+
+
 def test_unknown_env_keyword_in_env_config_is_named():
     from safemerge.rllib import check_env_config, ppo_config
 

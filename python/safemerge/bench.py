@@ -370,7 +370,8 @@ def profile(argv: list[str]) -> None:
     print(f"{rounds * n} env-steps ({filter}, batch of {n}, info_keys={keys}) through the bindings in {dt:.3f} s: {dt * 1e9 / (rounds * n):.1f} ns/env-step (checksum {acc:.3f})")
 
 
-DICTINFO_KEYS = ("cost", "collision", "success", "filter_active")  # what safemerge.rllib's metrics read
+# The info keys safemerge.rllib's SafetyMetrics reads, all it needs (tests/test_ray.py checks it).
+DICTINFO_KEYS = ("cost", "collision", "success", "filter_active")
 
 
 def dictinfo(argv: list[str]) -> None:
