@@ -70,9 +70,7 @@ fn batch_env_i_is_the_single_env_seeded_seed_plus_i() {
     let mut single_obs = vec![0.0f32; d];
     let mut ended = 0;
     for k in 0..600 {
-        let actions: Vec<f64> = (0..n)
-            .map(|i| ((k * 7 + i * 3) % 11) as f64 / 5.0 - 1.0)
-            .collect();
+        let actions = pattern_actions(n, k);
         batch.step(&actions, buf.out()).unwrap();
         let b = &buf;
         for (i, e) in singles.iter_mut().enumerate() {
@@ -99,6 +97,13 @@ fn batch_env_i_is_the_single_env_seeded_seed_plus_i() {
 }
 
 /// Every info field's bits, in order (NaN and ±∞ compare by their bits).
+/// Step `k`'s actions for `n` envs: a fixed pattern over [-1, 1], different per env and step.
+fn pattern_actions(n: usize, k: usize) -> Vec<f64> {
+    (0..n)
+        .map(|i| ((k * 7 + i * 3) % 11) as f64 / 5.0 - 1.0)
+        .collect()
+}
+
 fn info_bits(info: &StepInfo) -> Vec<u64> {
     let mut out = Vec::new();
     info.visit(&mut |_, v| out.push(v.to_bits()));
@@ -221,8 +226,6 @@ fn a_parallel_batch_is_the_single_envs_too() {
     }
 }
 
-/// A masked reset resets the masked envs and writes the current observation of the others
-/// (what their last step wrote), so the whole buffer holds the batch's observation.
 /// The info columns a step writes (`InfoOut::Columns`, what the vector envs return) hold the
 /// values of the rows a twin batch writes (`InfoOut::Rows`), bit for bit, for a selection of
 /// keys out of their order, on one thread (n = 5) and split across the pool's chunks (n = 700).
@@ -248,9 +251,7 @@ fn info_columns_written_by_the_step_are_the_rows() {
         );
         let mut steps_with_success = 0;
         for k in 0..120 {
-            let actions: Vec<f64> = (0..n)
-                .map(|i| ((i * 7 + k * 3) % 11) as f64 / 5.0 - 1.0)
-                .collect();
+            let actions = pattern_actions(n, k);
             rows.step(&actions, rb.out()).unwrap();
             let out = cb.out();
             let info = InfoOut::Columns(
@@ -284,6 +285,8 @@ fn info_columns_written_by_the_step_are_the_rows() {
     }
 }
 
+/// A masked reset resets the masked envs and writes the current observation of the others
+/// (what their last step wrote), so the whole buffer holds the batch's observation.
 #[test]
 fn a_masked_reset_writes_every_row() {
     let scn = Scenario::named("random").unwrap();
