@@ -30,6 +30,8 @@ fn filter_once(flt: &mut SafetyFilter, ego: &Agent, others: &[Agent]) -> FilterS
         u_nominal: 1.0,
         alpha_nominal: None,
         routes: None,
+        others_bounds: None,
+        others_id: safemerge_core::Ids::Unknown,
     }))
 }
 

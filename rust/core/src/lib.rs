@@ -24,8 +24,9 @@ pub use env::{
 };
 pub use error::{Error, Result};
 pub use filter::{
-    Agent, ChanceMode, Context, FilterConfig, FilterInput, FilterMode, FilterOverrides, FilterStep,
-    InfeasibleMode, Mat2, PairTerm, PlanarStep, Route, Routes, Rule, SafetyFilter, Vec2,
+    AccBounds, Agent, ChanceMode, Context, FilterConfig, FilterInput, FilterMode, FilterOverrides,
+    FilterStep, Ids, InfeasibleMode, Mat2, PairTerm, PlanarStep, Route, Routes, Rule, SafetyFilter,
+    Vec2,
 };
 pub use names::{Fields, Value};
-pub use world::{Rollout, RolloutConfig, Scenario, Simulator, StepRecord};
+pub use world::{Contact, Rollout, RolloutConfig, Scenario, Simulator, StepRecord};

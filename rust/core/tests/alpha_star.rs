@@ -217,6 +217,8 @@ fn per_vehicle_rule_fails_where_alpha_star_works() {
         u_nominal: u,
         alpha_nominal: None,
         routes: None,
+        others_bounds: None,
+        others_id: safemerge_core::Ids::Unknown,
     };
     let mut fixed = filter_with(FilterMode::Fixed, per_vehicle);
     let s = fixed.filter(&inp(1.0));
@@ -291,6 +293,8 @@ fn feasible_at_alpha_star_when_the_chance_term_is_large() {
             u_nominal: 1.0,
             alpha_nominal: None,
             routes: None,
+            others_bounds: None,
+            others_id: safemerge_core::Ids::Unknown,
         });
         assert!(s.feasible && s.alpha == a, "case {i}: {s:?}");
     }
@@ -313,6 +317,8 @@ fn adaptive_flags_infeasible_when_no_alpha_exists() {
         u_nominal: 1.0,
         alpha_nominal: None,
         routes: None,
+        others_bounds: None,
+        others_id: safemerge_core::Ids::Unknown,
     });
     // The ego at rest: lo = max(−5, (0 − 0)/0.1) = 0, hi = min(3, 40/0.1) = 3.
     assert_eq!(f.bounds(), (0.0, HI));
@@ -334,6 +340,8 @@ fn adaptive_flags_infeasible_when_no_alpha_exists() {
         u_nominal: 1.0,
         alpha_nominal: None,
         routes: None,
+        others_bounds: None,
+        others_id: safemerge_core::Ids::Unknown,
     });
     assert!(s.feasible && s.u == 1.0, "{s:?}");
 }

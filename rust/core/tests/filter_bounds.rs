@@ -98,6 +98,8 @@ fn filter_output_finite_and_within_bounds() {
             u_nominal,
             alpha_nominal,
             routes: None,
+            others_bounds: None,
+            others_id: safemerge_core::Ids::Unknown,
         };
         let alpha_bar = alpha_nominal.unwrap_or(base.alpha);
         for &mode in FilterMode::ALL {

@@ -66,6 +66,8 @@ fn least_violation_is_the_minimax_point() {
         u_nominal: 1.0,
         alpha_nominal: None,
         routes: None,
+        others_bounds: None,
+        others_id: safemerge_core::Ids::Unknown,
     });
     assert!(!s.feasible);
     close(s.u, -2.0 / 3.0, 1e-8, "filter least violation");
@@ -131,6 +133,8 @@ fn a_vehicle_alongside_inside_r_safe_does_not_hide_the_vehicle_ahead() {
             u_nominal: 3.0,
             alpha_nominal: None,
             routes: None,
+            others_bounds: None,
+            others_id: safemerge_core::Ids::Unknown,
         })
     };
     let alone = run(&mut f, &[ahead]);

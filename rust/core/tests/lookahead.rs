@@ -58,24 +58,36 @@ fn route(c: &Car) -> Route {
         Route::straight(pos(c), Vec2::x())
     }
 }
-fn tracks(others: &[Car], spread: f64) -> Vec<Track> {
-    others
+const RESPONSE: Response = Response {
+    steps: 10,
+    brake: 4.0,
+};
+
+/// The prediction of `others` seen from `ego`, each with its bounds.
+fn tracks_with(ego: &Car, others: &[Car], bounds: &[AccBounds], spread: f64) -> Prediction {
+    let re = route(ego);
+    let mut p = Prediction::default();
+    p.tracks = others
         .iter()
-        .map(|c| Track {
-            route: route(c),
-            v: c.v,
-            a: 0.0,
-            spread,
-            drift: 0.0,
+        .zip(bounds)
+        .map(|(c, b)| {
+            let r = route(c);
+            Track::new(r, c.v, *b, role(&re, &r), spread, 0.0, &RESPONSE)
         })
-        .collect()
+        .collect();
+    p
 }
-fn scene<'a>(ego: &Car, tr: &'a [Track]) -> Scene<'a> {
-    Scene {
-        ego: route(ego),
-        v: ego.v,
-        others: tr,
-    }
+/// The prediction of vehicles that keep their speed.
+fn tracks(ego: &Car, others: &[Car], spread: f64) -> Prediction {
+    tracks_with(
+        ego,
+        others,
+        &vec![AccBounds::CONSTANT; others.len()],
+        spread,
+    )
+}
+fn scene<'a>(ego: &Car, p: &'a mut Prediction) -> Scene<'a> {
+    p.scene(route(ego), ego.v, Ids::Index, DT)
 }
 /// One noise-free step of the simulator: the ego with `u`, the others at constant speed.
 fn step(ego: &mut Car, others: &mut [Car], u: f64) {
@@ -100,21 +112,20 @@ fn route_turns_at_its_corner() {
     assert!((r.at(4.0) - ramp_dir() * -6.0).norm() < 1e-12);
 }
 
-/// Brute force of the definition: every step sampled, the tail on a fine grid. Others with an
-/// acceleration change speed every step (clamped at 0) until they stop.
+/// Brute force of the definition for others that keep their speed: every step sampled, the tail
+/// on a fine grid.
 fn brute(chk: &Check, sc: &Scene<'_>, u: f64, target: f64, window: usize, sub: usize) -> f64 {
     let l = chk.limits;
     let (mut v, mut s) = (sc.v, 0.0);
     let mut sm: Vec<f64> = vec![0.0; sc.others.len()];
-    let mut vm: Vec<f64> = sc.others.iter().map(|t| t.v).collect();
+    let vm: Vec<f64> = sc.others.iter().map(|t| t.v).collect();
     let mut clearance = f64::INFINITY;
     let mut steady_at = None;
     let mut a = u;
     for k in 1..=window {
         v = (v + a * l.dt).clamp(l.v_min.min(v), l.v_max.max(v));
         s += v * l.dt;
-        for (m, t) in sc.others.iter().enumerate() {
-            vm[m] = (vm[m] + t.a * l.dt).max(0.0);
+        for m in 0..sc.others.len() {
             sm[m] += vm[m] * l.dt;
         }
         if steady_at.is_none() {
@@ -125,16 +136,7 @@ fn brute(chk: &Check, sc: &Scene<'_>, u: f64, target: f64, window: usize, sub: u
             }
         }
         a = ((target - v) / l.dt).clamp(l.bounds(v).0, l.bounds(v).1);
-        let others_steady = sc
-            .others
-            .iter()
-            .zip(&vm)
-            .all(|(t, &w)| t.a == 0.0 || w == 0.0);
-        if steady_at.is_none()
-            && k < window
-            && ((v - target).abs() <= 1e-9 || a == 0.0)
-            && others_steady
-        {
+        if steady_at.is_none() && k < window && ((v - target).abs() <= 1e-9 || a == 0.0) {
             steady_at = Some((k, s, v, sm.clone(), vm.clone()));
         }
     }
@@ -153,20 +155,16 @@ fn brute(chk: &Check, sc: &Scene<'_>, u: f64, target: f64, window: usize, sub: u
 }
 
 /// One plan (first action at `frac` of the bounds, the backup `which`) checked against the
-/// brute force; the others get the accelerations `accs` (zero where none is given).
+/// brute force, the others keeping their speed.
 fn check_against_brute_force(
     ego: &Car,
     others: &[Car],
-    accs: &[f64],
     frac: f64,
     which: usize,
     window: usize,
 ) -> Result<(), TestCaseError> {
-    let mut tr = tracks(others, 0.05);
-    for (t, a) in tr.iter_mut().zip(accs) {
-        t.a = *a;
-    }
-    let sc = scene(ego, &tr);
+    let mut tr = tracks(ego, others, 0.05);
+    let sc = scene(ego, &mut tr);
     let l = lim();
     let (lo, hi) = l.bounds(ego.v);
     let u = lo + frac * (hi - lo);
@@ -218,14 +216,7 @@ proptest! {
     #[test]
     fn plan_check_matches_brute_force(ego in car(), others in prop::collection::vec(car(), 1..4),
                                       frac in 0.0..1.0f64, which in 0usize..6, window in 1usize..150) {
-        check_against_brute_force(&ego, &others, &[], frac, which, window)?;
-    }
-
-    #[test]
-    fn plan_check_matches_brute_force_with_accelerating_others(ego in car(), others in prop::collection::vec(car(), 1..4),
-                                      accs in prop::collection::vec(-3.0..2.0f64, 3),
-                                      frac in 0.0..1.0f64, which in 0usize..6, window in 1usize..150) {
-        check_against_brute_force(&ego, &others, &accs, frac, which, window)?;
+        check_against_brute_force(&ego, &others, frac, which, window)?;
     }
 
     /// The bisection relies on it: for each backup, the first actions after which it is valid
@@ -233,8 +224,8 @@ proptest! {
     #[test]
     fn valid_first_actions_form_one_interval(ego in car(), others in prop::collection::vec(car(), 1..4),
                                              which in 0usize..6) {
-        let tr = tracks(&others, 0.05);
-        let sc = scene(&ego, &tr);
+        let mut tr = tracks(&ego, &others, 0.05);
+        let sc = scene(&ego, &mut tr);
         let l = lim();
         let (lo, hi) = l.bounds(ego.v);
         let target = match which { 0 => l.v_min, 1 => l.v_max, k => others[(k - 2) % others.len()].v };
@@ -271,8 +262,8 @@ fn squeeze_keeps_the_stop_backup_until_it_is_needed() {
             v: 25.0,
         },
     ];
-    let tr = tracks(&others, 0.05);
-    let sc = scene(&ego, &tr);
+    let mut tr = tracks(&ego, &others, 0.05);
+    let sc = scene(&ego, &mut tr);
     let mut scratch = Scratch::default();
     let c = chk();
     let valid = |target: f64, s: &mut Scratch| {
@@ -297,10 +288,10 @@ fn squeeze_keeps_the_stop_backup_until_it_is_needed() {
     let mut la = Lookahead::default();
     let mut min_d = f64::INFINITY;
     for _ in 0..200 {
-        let tr = tracks(&o, 0.05);
+        let mut tr = tracks(&e, &o, 0.05);
         let d = la.decide(
             &c,
-            &scene(&e, &tr),
+            &scene(&e, &mut tr),
             lim().bounds(e.v).1,
             80,
             &mut Work::default(),
@@ -361,8 +352,8 @@ fn recursively_feasible_without_noise() {
         // (beyond it, two humans that never react, one faster behind and one slower ahead,
         // squeeze any controller).
         for _ in 0..WINDOW {
-            let tr = tracks(&others, 0.05);
-            let sc = scene(&ego, &tr);
+            let mut tr = tracks(&ego, &others, 0.05);
+            let sc = scene(&ego, &mut tr);
             let (lo, hi) = c.limits.bounds(ego.v);
             let u0 = match style {
                 0 => rng.random_range(lo..=hi),

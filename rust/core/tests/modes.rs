@@ -33,6 +33,8 @@ fn paper_mode_applies_the_alpha_feasible_predicted_at_the_previous_step() {
             u_nominal: 2.0,
             alpha_nominal,
             routes: None,
+            others_bounds: None,
+            others_id: safemerge_core::Ids::Unknown,
         }
     }
     // Step 1: no prediction yet, so α = ᾱ.
@@ -90,6 +92,8 @@ fn speed_limits_bound_the_acceleration_over_the_step() {
         u_nominal: 10.0,
         alpha_nominal: None,
         routes: None,
+        others_bounds: None,
+        others_id: safemerge_core::Ids::Unknown,
     });
     close(s.u, 2.0, 1e-12, "clipped at the speed limit");
     assert!(!s.active, "clipping to the bounds is not an intervention");
@@ -106,6 +110,8 @@ fn alpha_dt_exceeds_flags_alpha_above_one_over_dt() {
             u_nominal: 0.0,
             alpha_nominal: Some(alpha),
             routes: None,
+            others_bounds: None,
+            others_id: safemerge_core::Ids::Unknown,
         });
         assert_eq!(s.alpha_dt_exceeds, exceeds, "α = {alpha}");
     }

@@ -162,6 +162,8 @@ fn pair_term_correlated_covariance_exact_and_paper() {
             u_nominal: 0.0,
             alpha_nominal: None,
             routes: None,
+            others_bounds: None,
+            others_id: safemerge_core::Ids::Unknown,
         });
         close(
             f.terms()[0].t,

@@ -162,6 +162,8 @@ fn planar_adaptive_is_infeasible_when_no_alpha_exists() {
         u_nominal: 1.0,
         alpha_nominal: None,
         routes: None,
+        others_bounds: None,
+        others_id: safemerge_core::Ids::Unknown,
     });
     assert!(!one_d.feasible && one_d.alpha_min.is_infinite());
 }

@@ -364,7 +364,10 @@ fn randomized_starts_draw_s_and_v_and_keep_the_rest_of_the_ego() {
     let mut scn = Scenario::named("random").unwrap();
     scn.ego.noise.cov = [[0.5, 0.1], [0.1, 0.3]];
     scn.ego.d = 0.25;
-    let (lo, hi) = (scn.random.unwrap().ego_s, scn.random.unwrap().ego_v);
+    let (lo, hi) = (
+        scn.random.as_ref().unwrap().ego_s,
+        scn.random.as_ref().unwrap().ego_v,
+    );
     let mut sim = Simulator::new(scn, 3).unwrap();
     for seed in 0..20 {
         sim.reset(Some(seed));

@@ -102,6 +102,8 @@ fn a_restored_filter_keeps_its_rules_state() {
             // Below the α* of these states: the carried prediction raises α.
             alpha_nominal: Some(0.1),
             routes: None,
+            others_bounds: None,
+            others_id: safemerge_core::Ids::Unknown,
         })
     };
     let first = call(&mut a, 20.0);

@@ -142,6 +142,38 @@ pub fn batch_actions(name: &str, obj: &Bound<'_, PyAny>, n: usize, d: usize) -> 
 }
 
 /// A sequence of bools (a mask).
+/// A sequence of exactly `n` Python or numpy ints (not bools, not floats).
+pub fn ints(name: &str, obj: &Bound<'_, PyAny>, n: usize) -> PyResult<Vec<i64>> {
+    let bad = || {
+        py_err(Error::param(
+            name,
+            repr(obj),
+            format!("a sequence of {n} ints"),
+        ))
+    };
+    if obj.is_instance_of::<PyBool>() || obj.is_instance_of::<pyo3::types::PyString>() {
+        return Err(bad());
+    }
+    let items: Vec<Bound<'_, PyAny>> = obj
+        .try_iter()
+        .map_err(|_| bad())?
+        .collect::<PyResult<_>>()?;
+    if items.len() != n {
+        return Err(shape_err(name, &[items.len()], &format!("({n},)")));
+    }
+    items
+        .iter()
+        .enumerate()
+        .map(|(i, x)| {
+            let is_int = !x.is_instance_of::<PyBool>() && x.hasattr("__index__").unwrap_or(false);
+            is_int
+                .then(|| x.extract::<i64>().ok())
+                .flatten()
+                .ok_or_else(|| py_err(Error::param(format!("{name}[{i}]"), repr(x), "an int")))
+        })
+        .collect()
+}
+
 pub fn bools(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<Vec<bool>> {
     obj.extract()
         .map_err(|_| py_err(Error::param(name, repr(obj), "a sequence of bools")))

@@ -5,11 +5,13 @@ use pyo3::exceptions::PyAttributeError;
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyType};
 
-use crate::convert::{mat2, mats2, names, reduce, restore, rows2, to_py, value, vec2};
+use crate::convert::{ints, mat2, mats2, names, reduce, restore, rows2, to_py, value, vec2};
 use crate::error::py_err;
 use safemerge_core as smc;
-use smc::filter::{check_alpha_nominal, unit_direction, Step};
-use smc::{Agent, Mat2, Value, Vec2};
+use smc::filter::{
+    check_alpha_nominal, check_others_bounds, check_others_id, unit_direction, Step,
+};
+use smc::{AccBounds, Agent, Ids, Mat2, Value, Vec2};
 
 /// One filter call's result: the applied action, the α used, the decision's flags, and the
 /// per-vehicle terms of the constraints A_m·a ≤ α·h_m − T_m (arrays of shape (M,), in the order
@@ -124,8 +126,11 @@ impl FilterResult {
 /// smallest feasible α over all vehicles, α = max(ᾱ, α*)); `alpha`: the nominal ᾱ; `chance`:
 /// one of CHANCE_MODES; `infeasible`: one of INFEASIBLE_MODES, what is applied when no α works;
 /// `backup_horizon` (s) and `backup_margin` (m): the look-ahead of mode "backup". Bad values
-/// raise ValueError naming the parameter. Copies (`copy.deepcopy`, `pickle`) keep the rule's
-/// state (mode "paper": the α predicted for the next step; "backup": the committed maneuver).
+/// raise ValueError naming the parameter. Mode "backup" also reads `others_acc_bounds` (the
+/// envelope [lo, hi] of the other vehicles' accelerations it assumes, m/s²), `response_time`
+/// (s) and `response_brake` (m/s²): how a vehicle behind the ego on its path responds (RSS).
+/// Copies (`copy.deepcopy`, `pickle`) keep the rule's state (mode "paper": the α predicted for
+/// the next step; "backup": the committed maneuver).
 #[pyclass(module = "safemerge._core", name = "SafetyFilter")]
 pub struct PySafetyFilter {
     pub inner: smc::SafetyFilter,
@@ -181,8 +186,8 @@ fn inputs(
 #[pymethods]
 impl PySafetyFilter {
     #[new]
-    #[pyo3(signature = (r_safe=8.0, eta=0.99, dt=0.1, u_min=-5.0, u_max=3.0, alpha=1.0, mode="adaptive", chance="exact", v_min=0.0, v_max=40.0, infeasible="least_violation", backup_horizon=12.0, backup_margin=0.5),
-           text_signature = "(r_safe=8.0, eta=0.99, dt=0.1, u_min=-5.0, u_max=3.0, alpha=1.0, mode='adaptive', chance='exact', v_min=0.0, v_max=40.0, infeasible='least_violation', backup_horizon=12.0, backup_margin=0.5)")]
+    #[pyo3(signature = (r_safe=8.0, eta=0.99, dt=0.1, u_min=-5.0, u_max=3.0, alpha=1.0, mode="adaptive", chance="exact", v_min=0.0, v_max=40.0, infeasible="least_violation", backup_horizon=12.0, backup_margin=0.5, others_acc_bounds=None, response_time=1.0, response_brake=4.0),
+           text_signature = "(r_safe=8.0, eta=0.99, dt=0.1, u_min=-5.0, u_max=3.0, alpha=1.0, mode='adaptive', chance='exact', v_min=0.0, v_max=40.0, infeasible='least_violation', backup_horizon=12.0, backup_margin=0.5, others_acc_bounds=(-5.0, 2.0), response_time=1.0, response_brake=4.0)")]
     #[allow(clippy::too_many_arguments)]
     fn new(
         r_safe: f64,
@@ -198,7 +203,18 @@ impl PySafetyFilter {
         infeasible: &str,
         backup_horizon: f64,
         backup_margin: f64,
+        others_acc_bounds: Option<&Bound<'_, PyAny>>,
+        response_time: f64,
+        response_brake: f64,
     ) -> PyResult<Self> {
+        // None: the default (the signature shows it; a tuple cannot be a default here).
+        let envelope = match others_acc_bounds {
+            Some(b) => vec2("others_acc_bounds", b)?,
+            None => {
+                let [lo, hi] = smc::FilterConfig::default().others_acc_bounds;
+                Vec2::new(lo, hi)
+            }
+        };
         let cfg = smc::FilterConfig {
             r_safe,
             eta,
@@ -213,6 +229,9 @@ impl PySafetyFilter {
             infeasible: smc::InfeasibleMode::parse(infeasible).map_err(py_err)?,
             backup_horizon,
             backup_margin,
+            others_acc_bounds: [envelope.x, envelope.y],
+            response_time,
+            response_brake,
         };
         Ok(PySafetyFilter {
             inner: smc::SafetyFilter::new(cfg).map_err(py_err)?,
@@ -225,10 +244,16 @@ impl PySafetyFilter {
     /// (2,) and `others_noise_mean` (M, 2) and covariance `ego_noise_cov` (2, 2) and
     /// `others_noise_cov` (M, 2, 2) (default zero), the others' known accelerations `others_acc`
     /// (M, 2) (default zero, as in the paper), and ᾱ for this call (`alpha_nominal`, default
-    /// the configured `alpha`). Returns a FilterResult; bad input raises ValueError naming the
-    /// argument and leaves the filter's state unchanged.
-    #[pyo3(signature = (ego_pos, ego_vel, ego_dir, others_pos, others_vel, u_nominal, ego_noise_mean=None, ego_noise_cov=None, others_noise_mean=None, others_noise_cov=None, others_acc=None, alpha_nominal=None),
-           text_signature = "($self, ego_pos, ego_vel, ego_dir, others_pos, others_vel, u_nominal, ego_noise_mean=None, ego_noise_cov=None, others_noise_mean=None, others_noise_cov=None, others_acc=None, alpha_nominal=None)")]
+    /// the configured `alpha`). Mode "backup" also reads `others_acc_bounds` (M, 2): each
+    /// vehicle's acceleration bounds [lo, hi] along its direction of travel (m/s², clipped into
+    /// the configured envelope; default the envelope for every vehicle), and `others_id` (M,):
+    /// distinct ints that name the vehicles, so that a committed "follow vehicle m" keeps
+    /// following the same vehicle however the arrays are ordered from call to call (without
+    /// them, such a commitment is dropped at the next call rather than carried to whatever
+    /// vehicle is then at that place). Returns a FilterResult; bad input raises ValueError
+    /// naming the argument and leaves the filter's state unchanged.
+    #[pyo3(signature = (ego_pos, ego_vel, ego_dir, others_pos, others_vel, u_nominal, ego_noise_mean=None, ego_noise_cov=None, others_noise_mean=None, others_noise_cov=None, others_acc=None, alpha_nominal=None, others_acc_bounds=None, others_id=None),
+           text_signature = "($self, ego_pos, ego_vel, ego_dir, others_pos, others_vel, u_nominal, ego_noise_mean=None, ego_noise_cov=None, others_noise_mean=None, others_noise_cov=None, others_acc=None, alpha_nominal=None, others_acc_bounds=None, others_id=None)")]
     #[allow(clippy::too_many_arguments)]
     fn filter(
         &mut self,
@@ -245,6 +270,8 @@ impl PySafetyFilter {
         others_noise_cov: Option<&Bound<'_, PyAny>>,
         others_acc: Option<&Bound<'_, PyAny>>,
         alpha_nominal: Option<f64>,
+        others_acc_bounds: Option<&Bound<'_, PyAny>>,
+        others_id: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<FilterResult> {
         let (ego, others) = inputs(
             ego_pos,
@@ -260,13 +287,27 @@ impl PySafetyFilter {
         )?;
         let dir = unit_direction("ego_dir", vec2("ego_dir", ego_dir)?).map_err(py_err)?;
         smc::error::check_finite("u_nominal", u_nominal).map_err(py_err)?;
+        let m = others.len();
+        let bounds = others_acc_bounds
+            .map(|b| rows2("others_acc_bounds", b, Some(m)))
+            .transpose()?
+            .map(|rows| {
+                rows.iter()
+                    .map(|r| AccBounds::new(r.x, r.y))
+                    .collect::<Vec<_>>()
+            });
+        if let Some(b) = &bounds {
+            check_others_bounds(b).map_err(py_err)?;
+        }
+        let ids = others_id.map(|x| ints("others_id", x, m)).transpose()?;
+        if let Some(ids) = &ids {
+            check_others_id(ids).map_err(py_err)?;
+        }
         let step = self.inner.filter(&smc::FilterInput {
-            ego: &ego,
-            dir,
-            others: &others,
-            u_nominal,
             alpha_nominal,
-            routes: None,
+            others_bounds: bounds.as_deref(),
+            others_id: ids.as_deref().map_or(Ids::Unknown, Ids::Given),
+            ..smc::FilterInput::new(&ego, dir, &others, u_nominal)
         });
         let u = step.u.into_pyobject(py)?.into_any().unbind();
         Ok(FilterResult::new(py, u, &step, &self.inner))

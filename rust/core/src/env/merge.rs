@@ -24,6 +24,8 @@ pub struct StepInfo {
     /// 1.0 when a distance is below R_safe (the safety-gymnasium cost convention).
     pub cost: f64,
     pub collision: bool,
+    /// Which kind of collision (`world::Contact::code`; 0: none).
+    pub collision_kind: i64,
     pub success: bool,
 }
 
@@ -37,6 +39,7 @@ impl Fields for StepInfo {
         f("min_distance", self.min_distance.into());
         f("cost", self.cost.into());
         f("collision", self.collision.into());
+        f("collision_kind", self.collision_kind.into());
         f("success", self.success.into());
     }
 }
@@ -242,6 +245,7 @@ fn info_of(rec: &StepRecord, success: bool) -> StepInfo {
         min_distance: rec.min_distance,
         cost: if rec.violation { 1.0 } else { 0.0 },
         collision: rec.collision,
+        collision_kind: rec.collision_kind,
         success,
     }
 }
@@ -268,6 +272,7 @@ mod tests {
                 "min_distance",
                 "cost",
                 "collision",
+                "collision_kind",
                 "success"
             ]
         );

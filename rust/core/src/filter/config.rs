@@ -67,6 +67,15 @@ pub struct FilterConfig {
     /// stay valid (s) and the constant part of its distance margin (m).
     pub backup_horizon: f64,
     pub backup_margin: f64,
+    /// Mode `backup`: the envelope [lo, hi] (m/s², lo ≤ 0 ≤ hi) of the other vehicles'
+    /// accelerations the look-ahead assumes. A vehicle the call gives no bounds for may
+    /// accelerate anywhere in it; bounds given per vehicle (the simulator's drivers, or the
+    /// standalone call's `others_acc_bounds`) are clipped into it.
+    pub others_acc_bounds: [f64; 2],
+    /// Mode `backup`: a vehicle behind the ego on its path responds within `response_time` (s)
+    /// by braking at least `response_brake` (m/s², positive), the responsibility rule of RSS.
+    pub response_time: f64,
+    pub response_brake: f64,
 }
 
 impl Default for FilterConfig {
@@ -85,6 +94,9 @@ impl Default for FilterConfig {
             infeasible: InfeasibleMode::LeastViolation,
             backup_horizon: 12.0,
             backup_margin: 0.5,
+            others_acc_bounds: [-5.0, 2.0],
+            response_time: 1.0,
+            response_brake: 4.0,
         }
     }
 }
@@ -103,6 +115,10 @@ impl FilterConfig {
             ("v_max", self.v_max),
             ("backup_horizon", self.backup_horizon),
             ("backup_margin", self.backup_margin),
+            ("others_acc_bounds[0]", self.others_acc_bounds[0]),
+            ("others_acc_bounds[1]", self.others_acc_bounds[1]),
+            ("response_time", self.response_time),
+            ("response_brake", self.response_brake),
         ] {
             check_finite(name, x)?;
         }
@@ -139,6 +155,28 @@ impl FilterConfig {
                 "backup_margin >= 0",
             ));
         }
+        let [lo, hi] = self.others_acc_bounds;
+        if !(lo <= 0.0 && 0.0 <= hi) {
+            return Err(Error::param(
+                "others_acc_bounds",
+                format!("[{lo}, {hi}]"),
+                "[lo, hi] with lo <= 0 <= hi",
+            ));
+        }
+        if self.response_time < 0.0 {
+            return Err(Error::param(
+                "response_time",
+                self.response_time,
+                "response_time >= 0",
+            ));
+        }
+        if self.response_brake <= 0.0 {
+            return Err(Error::param(
+                "response_brake",
+                self.response_brake,
+                "response_brake > 0",
+            ));
+        }
         if self.v_min > self.v_max {
             return Err(Error::param(
                 "v_min",
@@ -152,6 +190,11 @@ impl FilterConfig {
     /// The look-ahead window in steps: ⌈backup_horizon / Δt⌉.
     pub fn backup_steps(&self) -> usize {
         (self.backup_horizon / self.dt - 1e-9).ceil().max(1.0) as usize
+    }
+
+    /// The response time in steps: ⌈response_time / Δt⌉.
+    pub fn response_steps(&self) -> usize {
+        (self.response_time / self.dt - 1e-9).ceil().max(0.0) as usize
     }
 
     /// The effective bounds on a for an ego at speed `v`: [U_min, U_max] intersected with
@@ -196,6 +239,12 @@ pub struct FilterOverrides {
     pub backup_horizon: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub backup_margin: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub others_acc_bounds: Option<[f64; 2]>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub response_time: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub response_brake: Option<f64>,
 }
 
 impl FilterOverrides {
@@ -217,6 +266,11 @@ impl FilterOverrides {
         set(&mut c.v_max, self.v_max);
         set(&mut c.backup_horizon, self.backup_horizon);
         set(&mut c.backup_margin, self.backup_margin);
+        set(&mut c.response_time, self.response_time);
+        set(&mut c.response_brake, self.response_brake);
+        if let Some(b) = self.others_acc_bounds {
+            c.others_acc_bounds = b;
+        }
         if let Some(m) = &self.mode {
             c.mode = FilterMode::parse(m)?;
         }

@@ -6,22 +6,25 @@
 //! * [`config`]: the settings; [`safety`]: the 1-D filter, which computes the shared terms and
 //!   hands the decision to the rule of its mode ([`modes`]: `none`, `fixed`, `paper`,
 //!   `adaptive`, one file each); [`planar`]: the planar form.
-//! * [`predict`]: predicted routes, for rules that look ahead; [`lookahead`]: backup maneuvers
-//!   and whether one stays valid (mode `backup`, and the randomized scenarios' start rule).
+//! * [`route`]: the vehicles' routes, for rules that look ahead; [`lookahead`]: where the others
+//!   may be, backup maneuvers and whether one stays valid (mode `backup`, and the randomized
+//!   scenarios' start rule).
 
 pub mod cbf;
 pub mod config;
 pub mod lookahead;
 pub mod modes;
 pub mod planar;
-pub mod predict;
 pub mod qp;
+pub mod route;
 pub mod safety;
 
 pub use cbf::{Agent, Mat2, PairTerm, Vec2};
 pub use config::{ChanceMode, FilterConfig, FilterMode, FilterOverrides, InfeasibleMode};
+pub use lookahead::{AccBounds, Ids};
 pub use modes::{Context, Rule};
-pub use predict::{Route, Routes};
+pub use route::{Route, Routes};
 pub use safety::{
-    check_alpha_nominal, unit_direction, FilterInput, FilterStep, PlanarStep, SafetyFilter, Step,
+    check_alpha_nominal, check_others_bounds, check_others_id, unit_direction, FilterInput,
+    FilterStep, PlanarStep, SafetyFilter, Step,
 };

@@ -9,17 +9,19 @@ use statrs::distribution::{ContinuousCDF, Normal};
 
 use super::cbf::{pair_term, Agent, PairTerm, Vec2};
 use super::config::FilterConfig;
-use super::lookahead;
+use super::lookahead::{self, AccBounds, Ids, Prediction, Response, Track};
 use super::modes::{Context, Rule, RuleState};
-use super::predict::Routes;
 use super::qp;
+use super::route::{Route, Routes};
 use crate::error::{check_finite, Error, Result};
 use crate::names::{Fields, Value};
 
 /// One call's input: the ego (moving along the unit direction `dir`), the others, ū,
-/// optionally a per-call nominal ᾱ that overrides the configured one, and optionally the
-/// predicted routes of every vehicle (filled by the simulator when the rule asks for them,
-/// [`SafetyFilter::wants_routes`]; None otherwise, and a rule then derives straight lines).
+/// optionally a per-call nominal ᾱ that overrides the configured one, and what a rule that looks
+/// ahead reads: the predicted routes of every vehicle (filled by the simulator when the rule asks
+/// for them, [`SafetyFilter::wants_routes`]; None otherwise, and a rule then derives straight
+/// lines), the bounds on each other vehicle's acceleration (None: the configured envelope for
+/// every one), and who the others are (their ids).
 #[derive(Debug, Clone, Copy)]
 pub struct FilterInput<'a> {
     pub ego: &'a Agent,
@@ -28,6 +30,94 @@ pub struct FilterInput<'a> {
     pub u_nominal: f64,
     pub alpha_nominal: Option<f64>,
     pub routes: Option<Routes<'a>>,
+    pub others_bounds: Option<&'a [AccBounds]>,
+    pub others_id: Ids<'a>,
+}
+
+impl<'a> FilterInput<'a> {
+    /// The input of one call without what only a look-ahead reads: no routes, the configured
+    /// envelope for every other vehicle, the others' identities unknown.
+    pub fn new(ego: &'a Agent, dir: Vec2, others: &'a [Agent], u_nominal: f64) -> Self {
+        FilterInput {
+            ego,
+            dir,
+            others,
+            u_nominal,
+            alpha_nominal: None,
+            routes: None,
+            others_bounds: None,
+            others_id: Ids::Unknown,
+        }
+    }
+
+    /// The ego's route: the input's, else straight along its direction.
+    pub fn ego_route(&self) -> Route {
+        match &self.routes {
+            Some(r) => r.ego,
+            None => Route::straight(self.ego.pos, self.dir),
+        }
+    }
+
+    /// Other vehicle `i`'s route: the input's, else straight along its velocity (along the ego's
+    /// direction when it stands still).
+    pub fn other_route(&self, i: usize) -> Route {
+        if let Some(r) = self.routes.as_ref().and_then(|r| r.others.get(i)) {
+            return *r;
+        }
+        let m = &self.others[i];
+        let speed = m.vel.norm();
+        let dir = if speed > 0.0 { m.vel / speed } else { self.dir };
+        Route::straight(m.pos, dir)
+    }
+}
+
+/// The look-ahead's check of a configuration.
+pub(crate) fn lookahead_check(cfg: &FilterConfig) -> lookahead::Check {
+    lookahead::Check {
+        limits: lookahead::Limits {
+            dt: cfg.dt,
+            u_min: cfg.u_min,
+            u_max: cfg.u_max,
+            v_min: cfg.v_min,
+            v_max: cfg.v_max,
+        },
+        r_safe: cfg.r_safe,
+        margin: cfg.backup_margin,
+    }
+}
+
+/// The look-ahead's prediction of an input under `cfg` (`z` = Φ⁻¹(η)): every other vehicle's
+/// track into `pred`, and the scene of the ego among them.
+pub(crate) fn predict<'a>(
+    inp: &FilterInput<'a>,
+    cfg: &FilterConfig,
+    z: f64,
+    pred: &'a mut Prediction,
+) -> lookahead::Scene<'a> {
+    let tracks = &mut pred.tracks;
+    let ego = inp.ego_route();
+    let response = Response {
+        steps: cfg.response_steps(),
+        brake: cfg.response_brake,
+    };
+    tracks.clear();
+    tracks.extend(inp.others.iter().enumerate().map(|(i, m)| {
+        let route = inp.other_route(i);
+        let bounds = inp.others_bounds.and_then(|b| b.get(i).copied()).map_or(
+            AccBounds::new(cfg.others_acc_bounds[0], cfg.others_acc_bounds[1]),
+            |b| b.clipped(cfg.others_acc_bounds),
+        );
+        Track::new(
+            route,
+            m.vel.norm(),
+            bounds,
+            lookahead::role(&ego, &route),
+            lookahead::spread(z, cfg.dt, &(inp.ego.noise_cov + m.noise_cov)),
+            cfg.dt * (inp.ego.noise_mean - m.noise_mean).norm(),
+            &response,
+        )
+    }));
+    pred.scene(ego, inp.ego.vel.dot(&inp.dir), inp.others_id, cfg.dt)
 }
 
 /// The outcome of one filter call, for an action `U`: f64 in the 1-D form ([`FilterStep`]),
@@ -47,10 +137,10 @@ pub struct Step<U> {
     pub feasible: bool,
     /// α·Δt > 1: the continuous-time condition no longer implies discrete-time safety.
     pub alpha_dt_exceeds: bool,
-    /// Mode `backup`: the committed backup maneuver after this step (0 none,
-    /// 1 stop, 2 fastest, 3 + m follow vehicle m; [`super::lookahead::Backup::code`]), whether the first stage (the adaptive action)
-    /// was applied unchanged, and the smallest predicted distance along the applied plan (+∞ in
-    /// the other modes).
+    /// Mode `backup`: the maneuver of the applied plan (0 none, 1 stop, 2 fastest, 3 + m follow
+    /// vehicle m; [`super::lookahead::Maneuver::code`]), whether the first stage (the adaptive
+    /// action) passed the look-ahead unchanged, and the smallest predicted distance along the
+    /// applied plan (+∞ in the other modes).
     pub backup: i64,
     pub backup_accepted: bool,
     pub backup_min_distance: f64,
@@ -233,18 +323,9 @@ impl SafetyFilter {
     /// touched.
     pub fn backup_exists(&self, inp: &FilterInput<'_>) -> bool {
         let z = self.kz / self.cfg.chance.factor();
-        lookahead::with_buffers(|tracks, work| {
-            let (ego, v) = lookahead::predict(inp, z, self.cfg.dt, tracks);
-            let scene = lookahead::Scene {
-                ego,
-                v,
-                others: tracks,
-            };
-            work.backup_exists(
-                &lookahead::Check::of(&self.cfg),
-                &scene,
-                self.cfg.backup_steps(),
-            )
+        lookahead::with_buffers(|pred, work| {
+            let scene = predict(inp, &self.cfg, z, pred);
+            work.backup_exists(&lookahead_check(&self.cfg), &scene, self.cfg.backup_steps())
         })
     }
 
@@ -314,6 +395,39 @@ pub fn check_alpha_nominal(alpha: Option<f64>) -> Result<()> {
         check_finite("alpha_nominal", a)?;
         if a < 0.0 {
             return Err(Error::param("alpha_nominal", a, "alpha_nominal >= 0"));
+        }
+    }
+    Ok(())
+}
+
+/// Bounds on the other vehicles' accelerations given for one call (`others_acc_bounds`, one
+/// [lo, hi] per vehicle): finite, lo ≤ hi.
+pub fn check_others_bounds(bounds: &[AccBounds]) -> Result<()> {
+    for (i, b) in bounds.iter().enumerate() {
+        let field = format!("others_acc_bounds[{i}]");
+        if !(b.lo.is_finite() && b.hi.is_finite() && b.lo <= b.hi) {
+            return Err(Error::param(
+                field,
+                format!("[{}, {}]", b.lo, b.hi),
+                "finite [lo, hi] with lo <= hi",
+            ));
+        }
+        if b.v_max.is_nan() || b.v_max < 0.0 {
+            return Err(Error::param(field, b.v_max, "a speed cap >= 0"));
+        }
+    }
+    Ok(())
+}
+
+/// The other vehicles' ids given for one call (`others_id`): distinct.
+pub fn check_others_id(ids: &[i64]) -> Result<()> {
+    for (i, id) in ids.iter().enumerate() {
+        if ids[..i].contains(id) {
+            return Err(Error::param(
+                format!("others_id[{i}]"),
+                id,
+                "ids distinct from each other",
+            ));
         }
     }
     Ok(())

@@ -11,5 +11,5 @@ pub mod vehicle;
 pub use road::{Lane, Road};
 pub use rollout::{Rollout, RolloutConfig};
 pub use scenario::Scenario;
-pub use sim::{Simulator, StepRecord};
+pub use sim::{Contact, Simulator, StepRecord};
 pub use vehicle::Vehicle;

@@ -85,6 +85,11 @@ impl Rollout {
             filter: start_step(),
             min_distance: md,
             collision: md < scn.road.vehicle_length,
+            collision_kind: if md < scn.road.vehicle_length {
+                sim.contact().code()
+            } else {
+                0
+            },
             violation: md < scn.filter.r_safe,
             ego_s: sim.ego().s,
             ego_v: sim.ego().v,

@@ -4,7 +4,7 @@
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-use super::driver::{DriverKind, IdmParams};
+use super::driver::{BrakeEvent, Driver, DriverKind, IdmParams};
 use super::road::Lane;
 use crate::error::{check_cov, check_finite, Error, Result};
 use crate::filter::{FilterConfig, FilterOverrides};
@@ -125,6 +125,19 @@ pub struct VehicleConfig {
     /// Desired speed of the IDM driver; 0 means the initial speed (m/s).
     pub v_desired: f64,
     pub noise: NoiseConfig,
+    /// Its own IDM parameters (absent: the scenario's `[idm]`; fields left out of the table take
+    /// the IDM defaults).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub idm: Option<IdmParams>,
+    /// `cooperative`: the cooperation level c ∈ [0, 1].
+    pub cooperation: f64,
+    /// `refusing`: its desired speed while it refuses (m/s); 0 means v_desired + 5 m/s.
+    pub refuse_speed: f64,
+    /// A hard-braking event.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub braking: Option<BrakeEvent>,
+    /// Tell the filter it may brake at its b_max at any time (implied by `braking`).
+    pub may_brake: bool,
 }
 
 impl Default for VehicleConfig {
@@ -137,12 +150,195 @@ impl Default for VehicleConfig {
             driver: DriverKind::Constant,
             v_desired: 0.0,
             noise: NoiseConfig::default(),
+            idm: None,
+            cooperation: 1.0,
+            refuse_speed: 0.0,
+            braking: None,
+            may_brake: false,
         }
     }
 }
 
-/// Ranges of a randomized start (the `SafeMerge-v0` distribution). Each `[lo, hi]` is uniform.
+/// A refusing driver's speed-up over its desired speed when none is given (m/s).
+const REFUSE_GAIN: f64 = 5.0;
+
+impl VehicleConfig {
+    /// Its driver; `idm`: the scenario's IDM parameters.
+    pub fn driver(&self, idm: &IdmParams) -> Driver {
+        let v_desired = if self.v_desired > 0.0 {
+            self.v_desired
+        } else {
+            self.v
+        };
+        Driver {
+            kind: self.driver,
+            idm: self.idm.unwrap_or(*idm),
+            v_desired,
+            cooperation: self.cooperation,
+            refuse_speed: if self.refuse_speed > 0.0 {
+                self.refuse_speed
+            } else {
+                v_desired + REFUSE_GAIN
+            },
+            braking: self.braking,
+            may_brake: self.may_brake || self.braking.is_some(),
+        }
+    }
+
+    /// This vehicle with driver `d` (every parameter of it in this configuration's fields).
+    pub fn with_driver(self, d: &Driver) -> Self {
+        VehicleConfig {
+            driver: d.kind,
+            v_desired: d.v_desired,
+            idm: Some(d.idm),
+            cooperation: d.cooperation,
+            refuse_speed: d.refuse_speed,
+            braking: d.braking,
+            may_brake: d.may_brake,
+            ..self
+        }
+    }
+}
+
+/// One kind of driver of a randomized scenario's population, with the ranges its parameters are
+/// drawn from per vehicle (each `[lo, hi]` uniform).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DriverRange {
+    /// Relative frequency of this kind in the population.
+    pub weight: f64,
+    pub driver: DriverKind,
+    /// IDM parameters (m/s², m/s², s, m, m/s²; δ is the default 4).
+    pub a_max: [f64; 2],
+    pub b_comf: [f64; 2],
+    pub headway: [f64; 2],
+    pub s0: [f64; 2],
+    pub b_max: [f64; 2],
+    /// Desired speed as a factor of the vehicle's drawn speed.
+    pub v_desired: [f64; 2],
+    /// `cooperative`: the cooperation level c.
+    pub cooperation: [f64; 2],
+    /// `refusing`: how much faster than its desired speed it drives while it refuses (m/s).
+    pub refuse_gain: [f64; 2],
+    /// Probability that a vehicle of this kind has a hard-braking event; its start (s into the
+    /// episode), duration (s) and deceleration (m/s², at most the vehicle's b_max).
+    pub braking_prob: f64,
+    pub braking_start: [f64; 2],
+    pub braking_duration: [f64; 2],
+    pub braking_decel: [f64; 2],
+}
+
+impl Default for DriverRange {
+    fn default() -> Self {
+        let p = IdmParams::default();
+        DriverRange {
+            weight: 1.0,
+            driver: DriverKind::Idm,
+            a_max: [p.a_max; 2],
+            b_comf: [p.b_comf; 2],
+            headway: [p.headway; 2],
+            s0: [p.s0; 2],
+            b_max: [p.b_max; 2],
+            v_desired: [1.0, 1.0],
+            cooperation: [1.0, 1.0],
+            refuse_gain: [REFUSE_GAIN; 2],
+            braking_prob: 0.0,
+            braking_start: [0.0, 15.0],
+            braking_duration: [0.5, 3.0],
+            braking_decel: [3.0, 8.0],
+        }
+    }
+}
+
+/// A uniform draw from `[a, b]` (no draw when a = b, so that fixed values leave the stream alone).
+fn uniform<R: Rng>(rng: &mut R, [a, b]: [f64; 2]) -> f64 {
+    if a < b {
+        rng.random_range(a..b)
+    } else {
+        a
+    }
+}
+
+impl DriverRange {
+    /// Draws one driver of this kind for a vehicle at speed `v`.
+    fn draw<R: Rng>(&self, rng: &mut R, v: f64) -> Driver {
+        let idm = IdmParams {
+            a_max: uniform(rng, self.a_max),
+            b_comf: uniform(rng, self.b_comf),
+            headway: uniform(rng, self.headway),
+            s0: uniform(rng, self.s0),
+            delta: IdmParams::default().delta,
+            b_max: uniform(rng, self.b_max),
+        };
+        let v_desired = v * uniform(rng, self.v_desired);
+        let cooperation = uniform(rng, self.cooperation);
+        let refuse_speed = v_desired + uniform(rng, self.refuse_gain);
+        let braking =
+            (self.braking_prob > 0.0 && rng.random_bool(self.braking_prob)).then(|| BrakeEvent {
+                start: uniform(rng, self.braking_start),
+                duration: uniform(rng, self.braking_duration),
+                decel: uniform(rng, self.braking_decel).min(idm.b_max),
+            });
+        Driver {
+            kind: self.driver,
+            idm,
+            v_desired,
+            cooperation,
+            refuse_speed,
+            braking,
+            may_brake: self.braking_prob > 0.0,
+        }
+    }
+
+    fn validate(&self, field: &str) -> Result<()> {
+        non_negative(&format!("{field}.weight"), self.weight)?;
+        for (f, [a, b], positive_lo) in [
+            ("a_max", self.a_max, true),
+            ("b_comf", self.b_comf, true),
+            ("headway", self.headway, false),
+            ("s0", self.s0, false),
+            ("b_max", self.b_max, true),
+            ("v_desired", self.v_desired, true),
+            ("cooperation", self.cooperation, false),
+            ("refuse_gain", self.refuse_gain, false),
+            ("braking_start", self.braking_start, false),
+            ("braking_duration", self.braking_duration, false),
+            ("braking_decel", self.braking_decel, true),
+        ] {
+            let name = format!("{field}.{f}");
+            if !(a.is_finite() && b.is_finite() && a <= b) {
+                return Err(Error::param(
+                    name,
+                    format!("[{a}, {b}]"),
+                    "finite [lo, hi] with lo <= hi",
+                ));
+            }
+            if positive_lo {
+                positive(&name, a)?;
+            } else {
+                non_negative(&name, a)?;
+            }
+        }
+        if self.cooperation[1] > 1.0 {
+            return Err(Error::param(
+                format!("{field}.cooperation"),
+                format!("{:?}", self.cooperation),
+                "0 <= lo <= hi <= 1",
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.braking_prob) {
+            return Err(Error::param(
+                format!("{field}.braking_prob"),
+                self.braking_prob,
+                "0 <= braking_prob <= 1",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Ranges of a randomized start (the `SafeMerge-v0` distribution). Each `[lo, hi]` is uniform.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RandomConfig {
     /// Number of merging vehicles, inclusive range.
@@ -162,10 +358,18 @@ pub struct RandomConfig {
     /// Lead vehicle's distance ahead of the ego (m) and speed (m/s).
     pub lead_gap: [f64; 2],
     pub lead_v: [f64; 2],
-    /// Driver model of the humans.
+    /// Driver model of the humans (with the scenario's `[idm]`), unless `drivers` is given.
     pub driver: DriverKind,
     /// Resampling attempts for a recoverable start before giving up.
     pub max_tries: usize,
+    /// A population of drivers: when given, each human draws its kind (by weight) and that
+    /// kind's parameters, replacing `driver`.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub drivers: Vec<DriverRange>,
+    /// Probability of a main-road vehicle behind the ego; its bumper gap (m) and speed (m/s).
+    pub follower_prob: f64,
+    pub follower_gap: [f64; 2],
+    pub follower_v: [f64; 2],
 }
 
 impl Default for RandomConfig {
@@ -183,6 +387,10 @@ impl Default for RandomConfig {
             lead_v: [18.0, 25.0],
             driver: DriverKind::Constant,
             max_tries: 100,
+            drivers: Vec::new(),
+            follower_prob: 0.0,
+            follower_gap: [20.0, 40.0],
+            follower_v: [18.0, 25.0],
         }
     }
 }
@@ -311,18 +519,7 @@ impl Scenario {
         check_finite("road.merge_end", r.merge_end)?;
         positive("road.lane_keeping_tau", r.lane_keeping_tau)?;
         positive("road.vehicle_length", r.vehicle_length)?;
-        let idm = &self.idm;
-        for (f, x) in [
-            ("idm.a_max", idm.a_max),
-            ("idm.b_comf", idm.b_comf),
-            ("idm.delta", idm.delta),
-            ("idm.b_max", idm.b_max),
-        ] {
-            positive(f, x)?;
-        }
-        for (f, x) in [("idm.headway", idm.headway), ("idm.s0", idm.s0)] {
-            non_negative(f, x)?;
-        }
+        check_idm("idm", &self.idm)?;
         let e = &self.ego;
         for (f, x) in [
             ("ego.s", e.s),
@@ -340,6 +537,24 @@ impl Scenario {
             non_negative(&format!("vehicles[{i}].v"), v.v)?;
             non_negative(&format!("vehicles[{i}].v_desired"), v.v_desired)?;
             check_noise(&format!("vehicles[{i}].noise"), &v.noise)?;
+            if let Some(p) = &v.idm {
+                check_idm(&format!("vehicles[{i}].idm"), p)?;
+            }
+            let c = v.cooperation;
+            check_finite(&format!("vehicles[{i}].cooperation"), c)?;
+            if !(0.0..=1.0).contains(&c) {
+                return Err(Error::param(
+                    format!("vehicles[{i}].cooperation"),
+                    c,
+                    "0 <= cooperation <= 1",
+                ));
+            }
+            non_negative(&format!("vehicles[{i}].refuse_speed"), v.refuse_speed)?;
+            if let Some(e) = &v.braking {
+                non_negative(&format!("vehicles[{i}].braking.start"), e.start)?;
+                non_negative(&format!("vehicles[{i}].braking.duration"), e.duration)?;
+                positive(&format!("vehicles[{i}].braking.decel"), e.decel)?;
+            }
         }
         if let Some(rc) = &self.random {
             rc.validate()?;
@@ -395,58 +610,120 @@ impl RandomConfig {
         if self.max_tries == 0 {
             return Err(Error::param("random.max_tries", 0, "max_tries >= 1"));
         }
+        for (i, d) in self.drivers.iter().enumerate() {
+            d.validate(&format!("random.drivers[{i}]"))?;
+        }
+        if !self.drivers.is_empty() && self.drivers.iter().map(|d| d.weight).sum::<f64>() <= 0.0 {
+            return Err(Error::param(
+                "random.drivers",
+                "weights summing to 0",
+                "at least one weight > 0",
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.follower_prob) {
+            return Err(Error::param(
+                "random.follower_prob",
+                self.follower_prob,
+                "0 <= follower_prob <= 1",
+            ));
+        }
+        for (f, [a, b]) in [
+            ("random.follower_gap", self.follower_gap),
+            ("random.follower_v", self.follower_v),
+        ] {
+            if !(a.is_finite() && b.is_finite() && 0.0 <= a && a <= b) {
+                return Err(Error::param(
+                    f,
+                    format!("[{a}, {b}]"),
+                    "finite [lo, hi] with 0 <= lo <= hi",
+                ));
+            }
+        }
         Ok(())
     }
 
+    /// One driver drawn from the population (None: no population, the vehicle keeps `driver`
+    /// with the scenario's `[idm]`).
+    fn draw_driver<R: Rng>(&self, rng: &mut R, v: f64) -> Option<Driver> {
+        if self.drivers.is_empty() {
+            return None;
+        }
+        let total: f64 = self.drivers.iter().map(|d| d.weight).sum();
+        let mut x = rng.random_range(0.0..total);
+        let kind = self
+            .drivers
+            .iter()
+            .find(|d| {
+                x -= d.weight;
+                x < 0.0
+            })
+            .unwrap_or(&self.drivers[self.drivers.len() - 1]);
+        Some(kind.draw(rng, v))
+    }
+
     /// Draws one start: returns the ego (`ego_template` with a drawn `s` and `v`) and writes the
-    /// vehicles into `vehicles` (cleared first, so callers can reuse one buffer).
+    /// vehicles into `vehicles` (cleared first, so callers can reuse one buffer): the merging
+    /// platoon on the ramp, then maybe a lead vehicle and a follower on the main road.
     pub fn sample_into<R: Rng>(
         &self,
         rng: &mut R,
         ego_template: &EgoConfig,
         vehicles: &mut Vec<VehicleConfig>,
     ) -> EgoConfig {
-        let mut u = |[a, b]: [f64; 2]| if a < b { rng.random_range(a..b) } else { a };
         let ego = EgoConfig {
-            s: u(self.ego_s),
-            v: u(self.ego_v),
+            s: uniform(rng, self.ego_s),
+            v: uniform(rng, self.ego_v),
             ..*ego_template
         };
         let n = rng.random_range(self.n_merging[0]..=self.n_merging[1]);
-        let mut u = |[a, b]: [f64; 2]| if a < b { rng.random_range(a..b) } else { a };
-        let speed = u(self.merging_v);
-        let mut s = u(self.first_s);
+        let speed = uniform(rng, self.merging_v);
+        let mut s = uniform(rng, self.first_s);
         vehicles.clear();
         for _ in 0..n {
-            let std = u(self.noise_std);
+            let std = uniform(rng, self.noise_std);
+            // Speeds of a platoon differ by little, so that a slot between them stays open.
+            let v = (speed + uniform(rng, [-1.0, 1.0])).max(0.0);
+            let human = self.human(rng, Lane::Ramp, s, v);
             vehicles.push(VehicleConfig {
-                lane: Lane::Ramp,
-                s,
-                // Speeds of a platoon differ by little, so that a slot between them stays open.
-                v: (speed + u([-1.0, 1.0])).max(0.0),
-                d: 0.0,
-                driver: self.driver,
-                v_desired: 0.0,
                 noise: NoiseConfig {
                     mean: [0.0, 0.0],
                     cov: [[std * std, 0.0], [0.0, std * std]],
                 },
+                ..human
             });
-            s -= u(self.gap) + 5.0;
+            s -= uniform(rng, self.gap) + 5.0;
         }
         if rng.random_bool(self.lead_prob) {
-            let mut u = |[a, b]: [f64; 2]| if a < b { rng.random_range(a..b) } else { a };
-            vehicles.push(VehicleConfig {
-                lane: Lane::Main,
-                s: ego.s + u(self.lead_gap),
-                v: u(self.lead_v),
-                d: 0.0,
-                driver: self.driver,
-                v_desired: 0.0,
-                noise: NoiseConfig::default(),
-            });
+            let s = ego.s + uniform(rng, self.lead_gap);
+            let v = uniform(rng, self.lead_v);
+            vehicles.push(self.human(rng, Lane::Main, s, v));
+        }
+        // Drawn only when asked for, so that scenarios without one keep their stream.
+        if self.follower_prob > 0.0 && rng.random_bool(self.follower_prob) {
+            let s = ego.s - uniform(rng, self.follower_gap) - 5.0;
+            let v = uniform(rng, self.follower_v);
+            vehicles.push(self.human(rng, Lane::Main, s, v));
         }
         ego
+    }
+
+    /// A human at `s` on `lane` at speed `v` with the default noise, its driver `driver` or one
+    /// drawn from the population.
+    fn human<R: Rng>(&self, rng: &mut R, lane: Lane, s: f64, v: f64) -> VehicleConfig {
+        let base = VehicleConfig {
+            lane,
+            s,
+            v,
+            d: 0.0,
+            driver: self.driver,
+            v_desired: 0.0,
+            noise: NoiseConfig::default(),
+            ..VehicleConfig::default()
+        };
+        match self.draw_driver(rng, v) {
+            Some(d) => base.with_driver(&d),
+            None => base,
+        }
     }
 }
 
@@ -463,6 +740,21 @@ fn prefix(p: &str, e: Error) -> Error {
         },
         other => other,
     }
+}
+
+fn check_idm(field: &str, idm: &IdmParams) -> Result<()> {
+    for (f, x) in [
+        ("a_max", idm.a_max),
+        ("b_comf", idm.b_comf),
+        ("delta", idm.delta),
+        ("b_max", idm.b_max),
+    ] {
+        positive(&format!("{field}.{f}"), x)?;
+    }
+    for (f, x) in [("headway", idm.headway), ("s0", idm.s0)] {
+        non_negative(&format!("{field}.{f}"), x)?;
+    }
+    Ok(())
 }
 
 fn positive(field: &str, x: f64) -> Result<()> {

@@ -6,14 +6,14 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::driver::{self, DriverKind};
 use super::road::Road;
 use super::rollout::{Rollout, RolloutConfig};
 use super::scenario::{Scenario, VehicleConfig};
 use super::vehicle::Vehicle;
 use crate::error::{check_finite, Error, Result};
 use crate::filter::{
-    check_alpha_nominal, Agent, FilterInput, FilterStep, Route, Routes, SafetyFilter,
+    check_alpha_nominal, AccBounds, Agent, FilterInput, FilterStep, Ids, Route, Routes,
+    SafetyFilter,
 };
 use crate::names::{Fields, Value};
 
@@ -23,6 +23,42 @@ thread_local! {
     static AGENTS: std::cell::RefCell<Vec<Agent>> = const { std::cell::RefCell::new(Vec::new()) };
     /// Scratch for the other vehicles' routes, filled only for a rule that reads them.
     static ROUTES: std::cell::RefCell<Vec<Route>> = const { std::cell::RefCell::new(Vec::new()) };
+    /// Scratch for the other vehicles' acceleration bounds, filled with the routes.
+    static BOUNDS: std::cell::RefCell<Vec<AccBounds>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+crate::names::named_enum! {
+    /// What kind of contact a collision was, by where the other vehicle was with respect to the
+    /// ego's path: the ego hit a vehicle ahead of it on its path (the ego's to avoid), a vehicle
+    /// behind it on its path hit the ego, or a merge or side contact (the other not on the ego's
+    /// path, nor the ego on its). Reported per step as its index in [`Contact::NAMES`] (0: no
+    /// collision).
+    pub enum Contact: "collision_kind" {
+        None = "none",
+        Ahead = "ahead",
+        Behind = "behind",
+        Side = "side",
+    }
+}
+
+impl Contact {
+    /// The code reported per step (`collision_kind`): the index in [`Contact::NAMES`].
+    pub fn code(self) -> i64 {
+        Contact::ALL.iter().position(|&c| c == self).unwrap_or(0) as i64
+    }
+
+    /// The contact between the ego and vehicle `m` (both on `Road`'s lanes).
+    pub fn between(ego: &Vehicle, m: &Vehicle) -> Contact {
+        let on_path =
+            Road::shares_path(ego.lane, m.lane, m.s) || Road::shares_path(m.lane, ego.lane, ego.s);
+        if !on_path {
+            Contact::Side
+        } else if m.s > ego.s {
+            Contact::Ahead
+        } else {
+            Contact::Behind
+        }
+    }
 }
 
 /// What one step did and where it left the world.
@@ -37,6 +73,8 @@ pub struct StepRecord {
     pub min_distance: f64,
     /// A centre distance fell below the vehicle length.
     pub collision: bool,
+    /// Which kind of collision ([`Contact::code`]; 0: none), with the nearest vehicle.
+    pub collision_kind: i64,
     /// A centre distance fell below R_safe.
     pub violation: bool,
     pub ego_s: f64,
@@ -58,6 +96,7 @@ impl Fields for StepRecord {
         self.filter.visit(f);
         f("min_distance", self.min_distance.into());
         f("collision", self.collision.into());
+        f("collision_kind", self.collision_kind.into());
         f("violation", self.violation.into());
         f("ego_s", self.ego_s.into());
         f("ego_v", self.ego_v.into());
@@ -213,7 +252,8 @@ impl Simulator {
         // The vehicle buffers are reused across resets: a batch of envs keeps its memory where
         // it was first allocated, which matters for cache locality at thousands of envs.
         let mut configs = std::mem::take(&mut self.sampled);
-        if let Some(rc) = self.scenario.random {
+        let scenario = Arc::clone(&self.scenario);
+        if let Some(rc) = &scenario.random {
             for _ in 0..rc.max_tries {
                 let ego = rc.sample_into(&mut self.rng, &self.scenario.ego, &mut configs);
                 self.place(Vehicle::ego(&ego), &configs);
@@ -242,7 +282,9 @@ impl Simulator {
     fn place(&mut self, ego: Vehicle, configs: &[VehicleConfig]) {
         self.ego = ego;
         self.others.clear();
-        self.others.extend(configs.iter().map(Vehicle::from_config));
+        let idm = self.scenario.idm;
+        self.others
+            .extend(configs.iter().map(|c| Vehicle::from_config(c, &idm)));
         self.update_distances();
     }
 
@@ -256,30 +298,46 @@ impl Simulator {
         );
     }
 
+    /// The kind of contact with the nearest other vehicle, were they touching
+    /// ([`Contact::None`]: no other vehicle).
+    pub fn contact(&self) -> Contact {
+        self.distances
+            .iter()
+            .enumerate()
+            .min_by(|a, b| a.1.total_cmp(b.1))
+            .map_or(Contact::None, |(j, _)| {
+                Contact::between(&self.ego, &self.others[j])
+            })
+    }
+
     fn min_distance(&self) -> f64 {
         self.distances.iter().copied().fold(f64::INFINITY, f64::min)
     }
 
-    /// A start is recoverable when some backup maneuver is valid at it (docs/design.md,
-    /// "Look-ahead"): the prediction and the check of mode `backup`, whatever the filter's mode.
+    /// A start is recoverable when some backup maneuver is valid at it if the others keep their
+    /// speed (docs/design.md, "Look-ahead"): the prediction and the check of mode `backup` with
+    /// every other vehicle's bounds [0, 0], whatever the filter's mode and the drivers, so that
+    /// the starts do not depend on what the filter assumes of the humans.
     pub fn recoverable(&mut self) -> bool {
         let ego = self.ego.agent(&self.road);
         let dir = self.ego.tangent(&self.road);
         AGENTS.with_borrow_mut(|agents| {
             self.fill_agents(agents, false);
             ROUTES.with_borrow_mut(|routes| {
-                routes.clear();
-                routes.extend(self.others.iter().map(|m| m.route(&self.road)));
-                self.filter.backup_exists(&FilterInput {
-                    ego: &ego,
-                    dir,
-                    others: agents,
-                    u_nominal: 0.0,
-                    alpha_nominal: None,
-                    routes: Some(Routes {
-                        ego: self.ego.route(&self.road),
-                        others: routes,
-                    }),
+                BOUNDS.with_borrow_mut(|bounds| {
+                    routes.clear();
+                    routes.extend(self.others.iter().map(|m| m.route(&self.road)));
+                    bounds.clear();
+                    bounds.resize(self.others.len(), AccBounds::CONSTANT);
+                    self.filter.backup_exists(&FilterInput {
+                        routes: Some(Routes {
+                            ego: self.ego.route(&self.road),
+                            others: routes,
+                        }),
+                        others_bounds: Some(bounds),
+                        others_id: Ids::Index,
+                        ..FilterInput::new(&ego, dir, agents, 0.0)
+                    })
                 })
             })
         })
@@ -300,23 +358,18 @@ impl Simulator {
     /// The human drivers' accelerations at the current state, into each vehicle's `acc`.
     fn compute_human_acc(&mut self) {
         let len = self.scenario.road.vehicle_length;
+        let t = self.steps_done as f64 * self.dt();
         for i in 0..self.others.len() {
             let m = &self.others[i];
-            let a = match m.driver {
-                DriverKind::Constant => 0.0,
-                DriverKind::Idm => {
-                    // Every other vehicle is a candidate leader, the ego included.
-                    let candidates = std::iter::once(&self.ego).chain(
-                        self.others
-                            .iter()
-                            .enumerate()
-                            .filter(|(j, _)| *j != i)
-                            .map(|(_, o)| o),
-                    );
-                    let leader = driver::leader(m, candidates, len);
-                    self.scenario.idm.accel(m.v, m.v_desired, leader)
-                }
-            };
+            // Every other vehicle is a candidate leader, the ego included.
+            let others = std::iter::once(&self.ego).chain(
+                self.others
+                    .iter()
+                    .enumerate()
+                    .filter(move |(j, _)| *j != i)
+                    .map(|(_, o)| o),
+            );
+            let a = m.driver.accel(m, &self.ego, others, t, len);
             self.others[i].acc = a;
         }
     }
@@ -344,26 +397,28 @@ impl Simulator {
         let fs = AGENTS.with_borrow_mut(|agents| {
             self.fill_agents(agents, self.scenario.predict_others);
             let input = FilterInput {
-                ego: &ego,
-                dir,
-                others: agents,
-                u_nominal,
                 alpha_nominal,
-                routes: None,
+                others_id: Ids::Index,
+                ..FilterInput::new(&ego, dir, agents, u_nominal)
             };
             if !self.filter.wants_routes() {
                 return self.filter.filter(&input);
             }
             ROUTES.with_borrow_mut(|routes| {
-                routes.clear();
-                routes.extend(self.others.iter().map(|m| m.route(&self.road)));
-                let ego = self.ego.route(&self.road);
-                self.filter.filter(&FilterInput {
-                    routes: Some(Routes {
-                        ego,
-                        others: routes,
-                    }),
-                    ..input
+                BOUNDS.with_borrow_mut(|bounds| {
+                    routes.clear();
+                    routes.extend(self.others.iter().map(|m| m.route(&self.road)));
+                    bounds.clear();
+                    bounds.extend(self.others.iter().map(|m| m.driver.bounds(m.v)));
+                    let ego = self.ego.route(&self.road);
+                    self.filter.filter(&FilterInput {
+                        routes: Some(Routes {
+                            ego,
+                            others: routes,
+                        }),
+                        others_bounds: Some(bounds),
+                        ..input
+                    })
                 })
             })
         });
@@ -392,12 +447,19 @@ impl Simulator {
         self.steps_done += 1;
         self.update_distances();
         let min_distance = self.min_distance();
+        let collision = min_distance < self.scenario.road.vehicle_length;
+        let collision_kind = if collision {
+            self.contact()
+        } else {
+            Contact::None
+        };
         self.last = StepRecord {
             time: self.steps_done as f64 * dt,
             u_nominal,
             filter: fs,
             min_distance,
-            collision: min_distance < self.scenario.road.vehicle_length,
+            collision,
+            collision_kind: collision_kind.code(),
             violation: min_distance < self.scenario.filter.r_safe,
             ego_s: self.ego.s,
             ego_v: self.ego.v,

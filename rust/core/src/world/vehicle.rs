@@ -5,7 +5,7 @@ use rand::Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
-use super::driver::DriverKind;
+use super::driver::{Driver, IdmParams};
 use super::road::{Lane, Road};
 use super::scenario::{EgoConfig, NoiseConfig, VehicleConfig};
 use crate::filter::{Agent, Mat2, Route, Vec2};
@@ -16,8 +16,8 @@ pub struct Vehicle {
     pub s: f64,
     pub v: f64,
     pub d: f64,
-    pub driver: DriverKind,
-    pub v_desired: f64,
+    /// The human driver (the ego's is a constant one and unused: the filter drives the ego).
+    pub driver: Driver,
     /// The driver model's acceleration for the coming step (m/s²; 0 for the ego, whose
     /// acceleration comes from the filter).
     pub acc: f64,
@@ -28,24 +28,17 @@ pub struct Vehicle {
 }
 
 impl Vehicle {
-    pub fn from_config(c: &VehicleConfig) -> Self {
-        let v_desired = if c.v_desired > 0.0 { c.v_desired } else { c.v };
-        Self::build(c.lane, c.s, c.v, c.d, c.driver, v_desired, &c.noise)
+    /// A human-driven vehicle; `idm`: the scenario's IDM parameters, for a vehicle that has none
+    /// of its own.
+    pub fn from_config(c: &VehicleConfig, idm: &IdmParams) -> Self {
+        Self::build(c.lane, c.s, c.v, c.d, c.driver(idm), &c.noise)
     }
 
     pub fn ego(c: &EgoConfig) -> Self {
-        Self::build(c.lane, c.s, c.v, c.d, DriverKind::Constant, c.v, &c.noise)
+        Self::build(c.lane, c.s, c.v, c.d, Driver::constant(c.v), &c.noise)
     }
 
-    fn build(
-        lane: Lane,
-        s: f64,
-        v: f64,
-        d: f64,
-        driver: DriverKind,
-        v_desired: f64,
-        n: &NoiseConfig,
-    ) -> Self {
+    fn build(lane: Lane, s: f64, v: f64, d: f64, driver: Driver, n: &NoiseConfig) -> Self {
         let cov = Mat2::new(n.cov[0][0], n.cov[0][1], n.cov[1][0], n.cov[1][1]);
         Vehicle {
             lane,
@@ -53,7 +46,6 @@ impl Vehicle {
             v,
             d,
             driver,
-            v_desired,
             acc: 0.0,
             noise_mean: Vec2::new(n.mean[0], n.mean[1]),
             noise_cov: cov,
@@ -151,7 +143,8 @@ mod tests {
         };
         // Main road: t = (1, 0), n = (0, 1). v⁺ = 20 + 2·0.1 = 20.2; s⁺ = −10 + (20.2 + 0.3)·0.1;
         // d⁺ = 0.5 + (0.2 − 0.5/1)·0.1.
-        let mut m = Vehicle::from_config(&cfg(Lane::Main));
+        let idm = crate::world::driver::IdmParams::default();
+        let mut m = Vehicle::from_config(&cfg(Lane::Main), &idm);
         m.advance(&road, 2.0, 0.1, 0.0, 40.0, 1.0, &mut rng);
         close(m.v, 20.2, "main v");
         close(m.s, -7.95, "main s");
@@ -159,7 +152,7 @@ mod tests {
         // Ramp before the merge point: t = (cos 15°, sin 15°), n = (−sin 15°, cos 15°); the speed
         // clamped at v_hi = 20.1.
         let (c, sn) = (15f64.to_radians().cos(), 15f64.to_radians().sin());
-        let mut r = Vehicle::from_config(&cfg(Lane::Ramp));
+        let mut r = Vehicle::from_config(&cfg(Lane::Ramp), &idm);
         r.advance(&road, 2.0, 0.1, 0.0, 20.1, 1.0, &mut rng);
         close(r.v, 20.1, "ramp v (clamped)");
         close(r.s, -10.0 + (20.1 + 0.3 * c + 0.2 * sn) * 0.1, "ramp s");

@@ -57,5 +57,7 @@ pub fn input<'a>(
         u_nominal,
         alpha_nominal: None,
         routes: None,
+        others_bounds: None,
+        others_id: safemerge_core::Ids::Unknown,
     }
 }

@@ -1,14 +1,15 @@
 //! Mode `backup`: the adaptive-α action, applied only if some backup maneuver stays valid after
-//! it over the look-ahead window; otherwise the action closest to it that keeps one
-//! (docs/design.md, "Look-ahead"; the prediction and the check are in `filter/lookahead.rs`).
+//! it over the look-ahead window; otherwise the action closest to it that keeps one; when none
+//! is valid, the plan that comes closest (docs/design.md, "Look-ahead"; the prediction, the plan
+//! check and the decision are in `filter/lookahead/`).
 
 use super::{Adaptive, Context, Rule};
-use crate::filter::lookahead::{self, Check, Lookahead, Scene};
-use crate::filter::safety::FilterStep;
+use crate::filter::lookahead::{self, Lookahead};
+use crate::filter::safety::{lookahead_check, predict, FilterStep};
 
 #[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
 pub struct Backup {
-    /// The committed backup (the look-ahead's buffers are per thread: [`lookahead::with_buffers`]).
+    /// The committed maneuver (the look-ahead's buffers are per thread: [`lookahead::with_buffers`]).
     look: Lookahead,
 }
 
@@ -17,15 +18,10 @@ impl Rule for Backup {
 
     fn decide(&mut self, ctx: &Context<'_>) -> FilterStep {
         let first = Adaptive.decide(ctx);
-        let d = lookahead::with_buffers(|tracks, work| {
-            let (ego, v) = lookahead::predict(ctx.input, ctx.z(), ctx.cfg.dt, tracks);
-            let scene = Scene {
-                ego,
-                v,
-                others: tracks,
-            };
+        let d = lookahead::with_buffers(|pred, work| {
+            let scene = predict(ctx.input, ctx.cfg, ctx.z(), pred);
             self.look.decide(
-                &Check::of(ctx.cfg),
+                &lookahead_check(ctx.cfg),
                 &scene,
                 first.u,
                 ctx.cfg.backup_steps(),

@@ -3,9 +3,8 @@
 
 use crate::filter::cbf::{pair_term, Agent, PairTerm, Vec2};
 use crate::filter::config::{FilterConfig, InfeasibleMode};
-use crate::filter::lookahead;
-use crate::filter::predict::Route;
 use crate::filter::qp::{self, Interval};
+use crate::filter::route::Route;
 use crate::filter::safety::{FilterInput, FilterStep};
 
 /// A filter rule: decides the step from the context. A rule may hold state (it lives as long
@@ -154,12 +153,12 @@ impl Context<'_> {
 
     /// The ego's predicted route: the input's, else straight along its direction.
     pub fn ego_route(&self) -> Route {
-        lookahead::ego_route(self.input)
+        self.input.ego_route()
     }
 
     /// Other vehicle `i`'s predicted route: the input's, else straight along its velocity
     /// (along the ego's direction when it stands still).
     pub fn other_route(&self, i: usize) -> Route {
-        lookahead::other_route(self.input, i)
+        self.input.other_route(i)
     }
 }

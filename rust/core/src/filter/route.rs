@@ -1,7 +1,7 @@
-//! Predicted routes: where each vehicle goes from its current position, for rules that look
-//! ahead. The simulator fills them from the road (a ramp vehicle's route bends onto the main
-//! road at the merge point); the standalone filter has none, and a rule then derives straight
-//! lines ([`super::Context::ego_route`], [`super::Context::other_route`]).
+//! Routes: where each vehicle goes from its current position, for rules that look ahead. The
+//! simulator fills them from the road (a ramp vehicle's route bends onto the main road at the
+//! merge point); the standalone filter has none, and a rule then derives straight lines
+//! ([`super::Context::ego_route`], [`super::Context::other_route`]).
 
 use super::cbf::Vec2;
 
@@ -45,6 +45,31 @@ impl Route {
         } else {
             self.then
         }
+    }
+
+    /// The point where the second leg starts (+∞ away for a straight route).
+    #[inline]
+    pub fn corner(&self) -> Vec2 {
+        self.start + self.dir * self.len
+    }
+
+    /// The squared distance from `p` to the route's points with path length in [`a`, `b`]
+    /// (a ≤ b): the nearest point of each leg's part, in closed form.
+    #[inline]
+    pub fn distance2_to_span(&self, p: Vec2, a: f64, b: f64) -> f64 {
+        let mut best = f64::INFINITY;
+        if a <= self.len {
+            let t = (p - self.start).dot(&self.dir).clamp(a, b.min(self.len));
+            best = (p - self.start - self.dir * t).norm_squared();
+        }
+        if b > self.len {
+            let c = self.corner();
+            let t = (p - c)
+                .dot(&self.then)
+                .clamp(a.max(self.len) - self.len, b - self.len);
+            best = best.min((p - c - self.then * t).norm_squared());
+        }
+        best
     }
 }
 
@@ -92,6 +117,52 @@ mod tests {
         assert!(((b - a).norm() - 8.0).abs() < 1e-12);
         // Continuous at the bend.
         assert!((r.at(20.0 - 1e-9) - r.at(20.0 + 1e-9)).norm() < 3e-9);
+    }
+
+    /// The closed form against the nearest of 20,001 points of the span.
+    #[test]
+    fn distance_to_a_span_is_the_nearest_point_of_it() {
+        let th = 30f64.to_radians();
+        let dir = Vec2::new(th.cos(), th.sin());
+        let r = Route {
+            start: -dir * 20.0,
+            dir,
+            len: 20.0,
+            then: Vec2::x(),
+        };
+        let spans = [
+            (0.0, 5.0),
+            (3.0, 20.0),
+            (15.0, 35.0),
+            (20.0, 40.0),
+            (25.0, 26.0),
+            (7.0, 7.0),
+        ];
+        let points = [
+            Vec2::new(0.0, 0.0),
+            Vec2::new(-5.0, 3.0),
+            Vec2::new(10.0, -4.0),
+            Vec2::new(-30.0, -20.0),
+            Vec2::new(30.0, 8.0),
+        ];
+        for (a, b) in spans {
+            for p in points {
+                let n = 20_000;
+                let grid = (0..=n)
+                    .map(|j| (r.at(a + (b - a) * j as f64 / n as f64) - p).norm_squared())
+                    .fold(f64::INFINITY, f64::min);
+                let got = r.distance2_to_span(p, a, b);
+                assert!(got <= grid + 1e-9, "{a}..{b} {p}: {got} above {grid}");
+                assert!(
+                    got.sqrt() >= grid.sqrt() - (b - a) / n as f64 - 1e-9,
+                    "{a}..{b} {p}"
+                );
+            }
+        }
+        // A straight route: the distance to a point of it.
+        let s = Route::straight(Vec2::zeros(), Vec2::x());
+        assert!((s.distance2_to_span(Vec2::new(3.0, 4.0), 0.0, 0.0) - 25.0).abs() < 1e-12);
+        assert!((s.distance2_to_span(Vec2::new(3.0, 4.0), 1.0, 10.0) - 16.0).abs() < 1e-12);
     }
 
     #[test]
