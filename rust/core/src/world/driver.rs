@@ -147,16 +147,19 @@ impl Driver {
                 lo: brake,
                 hi: 0.0,
                 v_max: v,
+                reacts: false,
             },
             DriverKind::Idm | DriverKind::Cooperative => AccBounds {
                 lo: brake,
                 hi: self.idm.a_max,
                 v_max: v.max(self.v_desired),
+                reacts: true,
             },
             DriverKind::Refusing => AccBounds {
                 lo: brake,
                 hi: self.idm.a_max,
                 v_max: v.max(self.v_desired).max(self.refuse_speed),
+                reacts: true,
             },
         }
     }
@@ -385,7 +388,8 @@ mod tests {
             AccBounds {
                 lo: 0.0,
                 hi: 0.0,
-                v_max: 20.0
+                v_max: 20.0,
+                reacts: false
             }
         );
         c.may_brake = true;

@@ -14,6 +14,16 @@ pub const EMBEDDED: &[(&str, &str)] = &[
     ("default", include_str!("../../../../envs/default.toml")),
     ("random", include_str!("../../../../envs/random.toml")),
     (
+        "interactive",
+        include_str!("../../../../envs/interactive.toml"),
+    ),
+    ("idm", include_str!("../../../../envs/humans/idm.toml")),
+    (
+        "idm_aggressive",
+        include_str!("../../../../envs/humans/idm_aggressive.toml"),
+    ),
+    ("braking", include_str!("../../../../envs/humans/braking.toml")),
+    (
         "validity",
         include_str!("../../../../envs/paper/validity.toml"),
     ),

@@ -23,7 +23,7 @@
 //! 1 − N·M·(1 − η) for the whole plan; the filter re-plans every step, so what matters in practice
 //! is the next few steps, and the Monte Carlo test measures the horizon-wide frequency.
 
-use super::prediction::{Scene, Span, Track};
+use super::prediction::{Bang, Role, Scene, Span, Track};
 use crate::filter::route::Route;
 
 /// The ego's acceleration and speed limits (the filter's configuration).
@@ -507,61 +507,63 @@ fn sampled_stepwise(
     }
 }
 
-/// The contingency owed to the vehicles ahead that may brake: after `u` now and braking as
-/// hard as the bounds allow from the next step on, the ego stays clear of each one's lowest
+/// The contingency owed to vehicle `m` of the scene's leaders (ahead on the ego's path, or
+/// joining it ahead of the ego, and able to brake), whose lowest profile is `low`: after `u` now
+/// and braking as hard as the bounds allow from the next step on, the ego stays clear of that
 /// profile (braking at its a_lo until it stops) over the window. Whatever plan the ego follows,
-/// it re-plans every step; while this holds, braking is always a way to stay behind them.
-pub fn contingency_ok(chk: &Check, scene: &Scene<'_>, u: f64, steps: usize) -> bool {
+/// it re-plans every step; while this holds, braking is always a way to stay behind it.
+fn contingency_ok(chk: &Check, scene: &Scene<'_>, m: usize, low: &Bang, u: f64, steps: usize) -> bool {
     let lim = &chk.limits;
     let dt = lim.dt;
     let v1 = lim.next_speed(scene.v, u);
     let v_top = scene.v.max(v1);
-    // The ego's braking profile: U_min from step 2 on (no closed form when the speed limits
-    // bind, then stepped).
+    // The ego's braking profile: U_min from step 2 on (stepped when the speed limits bind and
+    // there is no closed form).
     let inv_dt = 1.0 / dt;
-    let mut ego = EgoProfile::new(lim, scene.v, u, lim.v_min);
-    for &(m, low) in scene.leaders {
-        let t = &scene.others[m];
-        let rel = relative_speed(&scene.ego, (0.0, v_top), &t.route, t.v).max(v_top);
-        let lip = rel * dt + t.spread + t.drift;
-        // Once both stand still the distance no longer changes.
-        let ego_stop = ego.map_or(steps, |p| p.k_hold);
-        let low_stop = low.stop_step().unwrap_or(steps);
-        let k_end = steps.min(ego_stop.max(low_stop).max(1));
-        let (mut v, mut s, mut a, mut k_stepped) = (scene.v, 0.0, u, 0usize);
-        let mut k = 1;
-        while k <= k_end {
-            let se = match &mut ego {
-                Some(p) => p.s(k),
-                None => {
-                    while k_stepped < k {
-                        v = lim.next_speed(v, a);
-                        s += v * dt;
-                        a = lim.toward_fast(v, lim.v_min, inv_dt);
-                        k_stepped += 1;
-                    }
-                    s
+    let ego = EgoProfile::new(lim, scene.v, u, lim.v_min);
+    let t = &scene.others[m];
+    let rel = relative_speed(&scene.ego, (0.0, v_top), &t.route, t.v).max(v_top);
+    let lip = rel * dt + t.spread + t.drift;
+    // Once both stand still the distance no longer changes.
+    let ego_stop = ego.map_or(steps, |p| p.k_hold);
+    let k_end = steps.min(ego_stop.max(low.stop_step().unwrap_or(steps)).max(1));
+    let (mut v, mut s, mut a, mut k_stepped) = (scene.v, 0.0, u, 0usize);
+    let mut k = 1;
+    while k <= k_end {
+        let se = match &ego {
+            Some(p) => p.s(k),
+            None => {
+                while k_stepped < k {
+                    v = lim.next_speed(v, a);
+                    s += v * dt;
+                    a = lim.toward_fast(v, lim.v_min, inv_dt);
+                    k_stepped += 1;
                 }
-            };
-            let q = low.s(k);
-            let d2 = t.route.distance2_to_span(scene.ego.at(se), q, q);
-            let kf = k as f64;
-            let need = chk.r_safe + chk.margin + t.spread * kf.sqrt() + t.drift * kf;
-            if d2 < need * need {
-                return false;
+                s
             }
-            let skip = ((d2.sqrt() - need) / lip) as usize;
-            k += skip.max(1);
+        };
+        let q = low.s(k);
+        let d2 = t.route.distance2_to_span(scene.ego.at(se), q, q);
+        let kf = k as f64;
+        let need = chk.r_safe + chk.margin + t.spread * kf.sqrt() + t.drift * kf;
+        if d2 < need * need {
+            return false;
         }
+        let skip = ((d2.sqrt() - need) / lip) as usize;
+        k += skip.max(1);
     }
     true
 }
 
 /// The largest first action in [`lo`, `hi`] (the bounds at the ego's speed) that keeps the
-/// contingency of [`contingency_ok`], and whether one does; `lo` when none does (braking as hard
-/// as possible then is the response the vehicles ahead are owed). The valid first actions form
-/// an interval that holds `lo` whenever it is not empty (braking harder now only keeps the ego
-/// farther behind), so bisection finds its upper end.
+/// contingency owed to every leader of the scene, and whether each one's can be kept. For one
+/// leader, the first actions that keep it form an interval holding `lo` whenever it is not
+/// empty (braking harder now only keeps the ego farther behind), so bisection finds its upper
+/// end. A vehicle ahead on the path whose contingency no action keeps (the ego is too close
+/// behind it) bounds the action to `lo`: braking as hard as possible is what it is owed. One
+/// that has not joined the path yet and cuts in too close (its doing) bounds the action to
+/// what falls back to its speed as fast as the bounds allow: the ego does not close in on it,
+/// and does not stop dead in the merge zone for it either.
 pub fn contingency_bound(
     chk: &Check,
     scene: &Scene<'_>,
@@ -569,22 +571,34 @@ pub fn contingency_bound(
     hi: f64,
     steps: usize,
 ) -> (f64, bool) {
-    if scene.leaders.is_empty() || contingency_ok(chk, scene, hi, steps) {
-        return (hi, true);
-    }
-    if !contingency_ok(chk, scene, lo, steps) {
-        return (lo, false);
-    }
-    let (mut good, mut bad) = (lo, hi);
-    while bad - good > CONTINGENCY_TOL {
-        let mid = 0.5 * (good + bad);
-        if contingency_ok(chk, scene, mid, steps) {
-            good = mid;
-        } else {
-            bad = mid;
+    let (mut cap, mut kept) = (hi, true);
+    for (m, low) in scene.leaders {
+        let ok = |u: f64| contingency_ok(chk, scene, *m, low, u, steps);
+        if cap > lo && ok(cap) {
+            continue;
         }
+        if !ok(lo) {
+            kept = false;
+            let t = &scene.others[*m];
+            cap = if t.role == Role::Ahead {
+                lo
+            } else {
+                cap.min(chk.limits.toward(scene.v, t.v))
+            };
+            continue;
+        }
+        let (mut good, mut bad) = (lo, cap);
+        while bad - good > CONTINGENCY_TOL {
+            let mid = 0.5 * (good + bad);
+            if ok(mid) {
+                good = mid;
+            } else {
+                bad = mid;
+            }
+        }
+        cap = good;
     }
-    (good, true)
+    (cap, kept)
 }
 
 /// The bisection of [`contingency_bound`] stops when the interval is this short (m/s²).

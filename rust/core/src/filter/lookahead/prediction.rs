@@ -25,12 +25,15 @@ use crate::filter::cbf::{Mat2, Vec2};
 use crate::filter::route::Route;
 
 /// What another vehicle may do, as the look-ahead assumes: its acceleration along its route
-/// within [`lo`, `hi`] (m/s²) and its speed at most `v_max` (m/s; +∞: no bound).
+/// within [`lo`, `hi`] (m/s²), its speed at most `v_max` (m/s; +∞: no bound), and whether it
+/// reacts to the ego (RSS: behind the ego it responds; a `constant` driver never does, even one
+/// that may brake).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AccBounds {
     pub lo: f64,
     pub hi: f64,
     pub v_max: f64,
+    pub reacts: bool,
 }
 
 impl AccBounds {
@@ -39,14 +42,16 @@ impl AccBounds {
         lo: 0.0,
         hi: 0.0,
         v_max: f64::INFINITY,
+        reacts: false,
     };
 
-    /// Any acceleration in `[lo, hi]`, speed unbounded.
+    /// Any acceleration in `[lo, hi]`, speed unbounded, reacting as RSS has it.
     pub fn new(lo: f64, hi: f64) -> Self {
         AccBounds {
             lo,
             hi,
             v_max: f64::INFINITY,
+            reacts: true,
         }
     }
 
@@ -56,7 +61,7 @@ impl AccBounds {
         AccBounds {
             lo: self.lo.clamp(env[0], env[1]),
             hi: self.hi.clamp(env[0], env[1]),
-            v_max: self.v_max,
+            ..self
         }
     }
 }
@@ -69,8 +74,9 @@ pub enum Role {
     /// On the ego's path, behind it: responsible for not hitting the ego (RSS).
     Behind,
     /// Not on the ego's path now (beside it, or joining it later at a merge point): the ego
-    /// must keep clear of every place it may be.
-    Merging,
+    /// must keep clear of every place it may be. `ahead`: it joins the ego's path ahead of the
+    /// ego, projected along the path (it will be a vehicle ahead, and may brake before it is).
+    Merging { ahead: bool },
 }
 
 /// How vehicles behind the ego respond (RSS): within `steps` steps (the response time ρ), by
@@ -243,8 +249,8 @@ impl Track {
     ) -> Self {
         let v = v.max(0.0);
         let owed = bounds.hi.min(bounds.lo.max(-response.brake));
-        // Only a vehicle that can brake responds (a constant driver keeps its speed).
-        let responds = role == Role::Behind && bounds.lo < 0.0;
+        // Only a vehicle that reacts and can brake responds (a constant driver keeps its speed).
+        let responds = role == Role::Behind && bounds.reacts && bounds.lo < 0.0;
         Track {
             route,
             v,
@@ -269,7 +275,7 @@ impl Track {
         match self.role {
             Role::Ahead => true,
             Role::Behind => self.response.is_none() && !self.speeds_up(),
-            Role::Merging => !self.speeds_up(),
+            Role::Merging { .. } => !self.speeds_up(),
         }
     }
 
@@ -300,7 +306,7 @@ impl Track {
                 let p = rising(usize::MAX, 0.0);
                 Span { low: p, high: p }
             }
-            (Role::Merging, _) => Span {
+            (Role::Merging { .. }, _) => Span {
                 low: constant,
                 high: rising(usize::MAX, 0.0),
             },
@@ -314,10 +320,12 @@ impl Track {
         self.response.is_some()
     }
 
-    /// Its lowest profile, if it is ahead of the ego on its path and may brake: braking at a_lo
-    /// until it stops (the worst case the ego must be able to stay behind).
+    /// Its lowest profile, if it is ahead of the ego on its path (or joins it ahead of the ego)
+    /// and may brake: braking at a_lo until it stops (the worst case the ego must be able to stay
+    /// behind).
     pub fn lowest(&self, dt: f64) -> Option<Bang> {
-        (self.role == Role::Ahead && self.bounds.lo < 0.0).then(|| {
+        let ahead = matches!(self.role, Role::Ahead | Role::Merging { ahead: true });
+        (ahead && self.bounds.lo < 0.0).then(|| {
             Bang::new(
                 dt,
                 self.v,
@@ -484,13 +492,25 @@ pub fn role(ego: &Route, other: &Route) -> Role {
     if ego.len.is_finite() && same(dir_now, ego.then) {
         if let Some(s) = along_line(other.start, ego.corner(), ego.then) {
             // On the line of the ego's second leg: past the ego's corner it is ahead on the
-            // ego's path; before it, it joins the ego's path later.
+            // ego's path; before it, it joins the ego's path at the ego's corner.
             if s >= 0.0 {
                 return Role::Ahead;
             }
+            return Role::Merging {
+                ahead: -s < ego.len,
+            };
         }
     }
-    Role::Merging
+    // A route that bends onto the ego's line joins the ego's path at its corner: ahead of the
+    // ego when its corner, less the way left to it, lies ahead of the ego along the path.
+    if other.len.is_finite() && same(other.then, ego.dir) {
+        if let Some(c) = along_line(other.corner(), ego.start, ego.dir) {
+            return Role::Merging {
+                ahead: c - other.len > 0.0,
+            };
+        }
+    }
+    Role::Merging { ahead: false }
 }
 
 #[cfg(test)]
@@ -554,18 +574,21 @@ mod tests {
         let ego = main(-40.0);
         assert_eq!(role(&ego, &main(-10.0)), Role::Ahead);
         assert_eq!(role(&ego, &main(-60.0)), Role::Behind);
-        // A ramp vehicle before the merge point is not on the ego's path yet.
-        assert_eq!(role(&ego, &ramp_route(-30.0)), Role::Merging);
-        // Beside on a parallel lane 3.5 m away, or oncoming: not on the path.
+        // A ramp vehicle before the merge point is not on the ego's path yet: it joins it ahead
+        // of the ego when it is nearer the merge point.
+        assert_eq!(role(&ego, &ramp_route(-30.0)), Role::Merging { ahead: true });
+        assert_eq!(role(&ego, &ramp_route(-45.0)), Role::Merging { ahead: false });
+        // Beside on a parallel lane 3.5 m away, or oncoming: not on the path, never joining it.
         let beside = Route::straight(Vec2::new(-30.0, 3.5), Vec2::x());
-        assert_eq!(role(&ego, &beside), Role::Merging);
+        assert_eq!(role(&ego, &beside), Role::Merging { ahead: false });
         let oncoming = Route::straight(Vec2::new(0.0, 0.0), -Vec2::x());
-        assert_eq!(role(&ego, &oncoming), Role::Merging);
+        assert_eq!(role(&ego, &oncoming), Role::Merging { ahead: false });
         // An ego on the ramp: a main-road vehicle past the merge point is ahead on its path,
-        // one before it is not on it yet.
+        // one before it joins it at the merge point, ahead of the ego when nearer to it.
         let ego = ramp_route(-30.0);
         assert_eq!(role(&ego, &main(10.0)), Role::Ahead);
-        assert_eq!(role(&ego, &main(-20.0)), Role::Merging);
+        assert_eq!(role(&ego, &main(-20.0)), Role::Merging { ahead: true });
+        assert_eq!(role(&ego, &main(-40.0)), Role::Merging { ahead: false });
         assert_eq!(role(&ego, &ramp_route(-50.0)), Role::Behind);
         assert_eq!(role(&ego, &ramp_route(-10.0)), Role::Ahead);
     }
@@ -596,6 +619,12 @@ mod tests {
         // A constant driver cannot brake: it keeps its speed, and is the closed-form path's.
         let c = track(AccBounds::CONSTANT, Role::Behind);
         assert!(c.is_constant() && !c.responds());
+        // Nor does one that may brake but does not react to the ego.
+        let b = AccBounds {
+            reacts: false,
+            ..AccBounds::new(-8.0, 0.0)
+        };
+        assert!(!track(b, Role::Behind).responds());
         let c = c.span(0.1, 0);
         assert!((c.high.s(100) - 200.0).abs() < 1e-9 && (c.low.s(100) - 200.0).abs() < 1e-9);
     }
@@ -624,27 +653,25 @@ mod tests {
     fn a_merging_vehicle_spans_from_its_speed_to_its_highest_profile() {
         // At most 25 m/s: accelerates at 1.5 from 20 until then.
         let b = AccBounds {
-            lo: -8.0,
-            hi: 1.5,
             v_max: 25.0,
+            ..AccBounds::new(-8.0, 1.5)
         };
-        let t = Track::new(ramp_route(-30.0), 20.0, b, Role::Merging, 0.0, 0.0, &RESP);
+        let t = Track::new(ramp_route(-30.0), 20.0, b, Role::Merging { ahead: false }, 0.0, 0.0, &RESP);
         assert!(!t.is_constant() && !t.responds());
         let sp = t.span(0.1, 0);
         assert!((sp.low.s(60) - 120.0).abs() < 1e-9);
         assert!((sp.high.s(60) - stepped(0.1, 20.0, 25.0, 1.5, 0, 1.5, 60).0).abs() < 1e-9);
         // At its desired speed (an IDM driver's cap) it cannot speed up: a point.
         let idm = AccBounds { v_max: 20.0, ..b };
-        let t = Track::new(ramp_route(-30.0), 20.0, idm, Role::Merging, 0.0, 0.0, &RESP);
+        let t = Track::new(ramp_route(-30.0), 20.0, idm, Role::Merging { ahead: false }, 0.0, 0.0, &RESP);
         assert!(t.is_constant());
     }
 
     #[test]
     fn bounds_clip_into_the_envelope() {
         let b = AccBounds {
-            lo: -8.0,
-            hi: 1.5,
             v_max: 25.0,
+            ..AccBounds::new(-8.0, 1.5)
         }
         .clipped([-5.0, 1.0]);
         assert_eq!((b.lo, b.hi, b.v_max), (-5.0, 1.0, 25.0));
