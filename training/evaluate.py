@@ -35,9 +35,12 @@ from training.train import positive_int
 # Evaluation starts are seeded from here (env i: EVAL_SEED + i), apart from the training envs'
 # first starts (seed + i for the training seed).
 EVAL_SEED = 10_000
+# The collision the ego is responsible for: it hit a vehicle ahead on its path.
+EGO_RESPONSIBLE = _core.COLLISION_KINDS.index("ahead")
 # column -> (table header, format)
 METRICS = {
     "collision_rate": ("collision", "{:.3f}"),
+    "ego_collision_rate": ("ego coll", "{:.3f}"),
     "violation_rate": ("R_safe viol", "{:.3f}"),
     "success_rate": ("success", "{:.3f}"),
     "time_to_pass_s": ("pass [s]", "{:.2f}"),
@@ -62,6 +65,10 @@ def run_episodes(policy: Policy, filter_mode: str, episodes: int, seed: int, sce
         "steps": np.zeros(episodes),
         "return": np.zeros(episodes),
         "collision": np.zeros(episodes, dtype=bool),
+        # The kind of the collision (an index into safemerge._core.COLLISION_KINDS; 0: none) and
+        # whether the filter's plan was valid at the step that led to it.
+        "collision_kind": np.zeros(episodes, dtype=np.int64),
+        "plan_valid": np.zeros(episodes, dtype=bool),
         "success": np.zeros(episodes, dtype=bool),
         "violation": np.zeros(episodes, dtype=bool),
         "min_distance": np.full(episodes, np.inf),
@@ -74,7 +81,10 @@ def run_episodes(policy: Policy, filter_mode: str, episodes: int, seed: int, sce
         after = np.where(was_reset[:, None], final_obs, obs)
         out["steps"] += a
         out["return"] += np.where(a, reward, 0.0)
-        out["collision"] |= a & info["collision"]
+        hit = a & info["collision"]
+        out["collision"] |= hit
+        out["collision_kind"] = np.where(hit, info["collision_kind"], out["collision_kind"])
+        out["plan_valid"] |= hit & info["feasible"]
         out["success"] |= a & info["success"]
         out["violation"] |= a & (info["cost"] > 0.0)
         out["min_distance"] = np.where(a, np.minimum(out["min_distance"], info["min_distance"]), out["min_distance"])
@@ -102,6 +112,7 @@ def cell_metrics(name: str, filter_mode: str, r: dict, scenario: str = "random")
         "filter": filter_mode,
         "episodes": episodes,
         "collision_rate": float(r["collision"].mean()),
+        "ego_collision_rate": float((r["collision_kind"] == EGO_RESPONSIBLE).mean()),
         "violation_rate": float(r["violation"].mean()),
         "success_rate": float(success.mean()),
         "time_to_pass_s": float(steps[success].mean() * dt) if success.any() else math.nan,

@@ -20,6 +20,8 @@ import safemerge as sm
 from safemerge import _core
 
 BASELINES = ("random", "constant", "gap")
+#: Baselines beyond the evaluation matrix's: `full` (full throttle, u_bar = U_max) probes the filter.
+EXTRA_BASELINES = ("full",)
 # Observation indices by field name: the ego's, and within each other vehicle's slot.
 EGO = {name: i for i, (name, _, _) in enumerate(_core.OBS_EGO_FIELDS)}
 VEHICLE = {name: i for i, (name, _, _) in enumerate(_core.OBS_VEHICLE_FIELDS)}
@@ -88,6 +90,11 @@ def random_policy(seed: int = 0, window: Optional[tuple[int, int, int]] = None) 
 def constant_policy(scales: Scales) -> Policy:
     """Keep the current speed: u_bar = 0."""
     return Policy("constant", lambda obs: scales.to_action(np.zeros(len(obs))))
+
+
+def full_throttle_policy(scales: Scales) -> Policy:
+    """Full throttle: u_bar = U_max, whatever happens (the filter must do all the braking)."""
+    return Policy("full", lambda obs: scales.to_action(np.full(len(obs), scales.u_max)))
 
 
 def _arrival_accel(d: np.ndarray, v: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -236,6 +243,8 @@ def make_policy(spec: str, seed: int = 0, scenario: Union[str, dict] = "random",
         return constant_policy(Scales.of(scenario))
     if spec == "gap":
         return gap_policy(Scales.of(scenario))
+    if spec == "full":
+        return full_throttle_policy(Scales.of(scenario))
     if Path(spec).exists():
         return _load_model_once(str(Path(spec).resolve()))
-    raise ValueError(f"invalid policy {spec!r} (expected one of {BASELINES} or a path to a model.zip)")
+    raise ValueError(f"invalid policy {spec!r} (expected one of {BASELINES + EXTRA_BASELINES} or a path to a model.zip)")

@@ -13,6 +13,9 @@ __version__: str
 
 # Names and layouts defined once in the Rust core.
 FILTER_MODES: tuple[str, ...]
+#: `collision_kind` k of a step record or an info dict is COLLISION_KINDS[k]: "none", "ahead"
+#: (the ego hit a vehicle ahead on its path), "behind" (hit from behind), "side" (merge or side).
+COLLISION_KINDS: tuple[str, ...]
 """The filter modes, core order: ("none", "fixed", "paper", "adaptive", "backup")."""
 CHANCE_MODES: tuple[str, ...]
 """The chance-constraint forms: ("exact", "paper")."""
