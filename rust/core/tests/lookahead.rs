@@ -483,3 +483,25 @@ fn a_squeeze_adaptive_loses_and_backup_survives() {
         );
     }
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 600, ..ProptestConfig::default() })]
+
+    /// The closed-form minimum distance to a moving span against a fine grid.
+    #[test]
+    fn span_tail_minimum_matches_a_fine_grid(e in car(), m in car(), dv_lo in 0.0..20.0f64, dv_hi in 0.0..10.0f64,
+                                             width in 0.0..40.0f64, dur in 0.1..15.0f64) {
+        let (re, rm) = (route(&e), route(&m));
+        // The span's ends: low at speed m.v − dv_lo (≥ 0), high from `width` ahead at m.v + dv_hi.
+        let (va, vb) = ((m.v - dv_lo).max(0.0), m.v + dv_hi);
+        let got = tail_min_span_distance(&re, (0.0, e.v), &rm, (0.0, va), (width, vb), dur);
+        let n = 4000;
+        let grid = (0..=n).map(|j| {
+            let t = dur * j as f64 / n as f64;
+            rm.distance2_to_span(re.at(e.v * t), va * t, width + vb * t).sqrt()
+        }).fold(f64::INFINITY, f64::min);
+        // Exact: never above the grid, and at most the grid's spacing below it.
+        prop_assert!(got <= grid + 1e-7, "closed form {got} above grid {grid}");
+        prop_assert!(got >= grid - 80.0 * dur / n as f64 - 1e-7, "closed form {got} far below grid {grid}");
+    }
+}

@@ -269,6 +269,9 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(scenario_names, m)?)?;
     m.add_function(wrap_pyfunction!(load_scenario, m)?)?;
     // `collision_kind` k of a step record or info is COLLISION_KINDS[k] (0: "none").
-    m.add("COLLISION_KINDS", crate::convert::names(m.py(), smc::Contact::NAMES)?)?;
+    m.add(
+        "COLLISION_KINDS",
+        crate::convert::names(m.py(), smc::Contact::NAMES)?,
+    )?;
     Ok(())
 }

@@ -22,7 +22,10 @@ pub const EMBEDDED: &[(&str, &str)] = &[
         "idm_aggressive",
         include_str!("../../../../envs/humans/idm_aggressive.toml"),
     ),
-    ("braking", include_str!("../../../../envs/humans/braking.toml")),
+    (
+        "braking",
+        include_str!("../../../../envs/humans/braking.toml"),
+    ),
     (
         "validity",
         include_str!("../../../../envs/paper/validity.toml"),

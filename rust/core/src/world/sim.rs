@@ -6,6 +6,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use super::driver::DriverKind;
 use super::road::Road;
 use super::rollout::{Rollout, RolloutConfig};
 use super::scenario::{Scenario, VehicleConfig};
@@ -361,6 +362,10 @@ impl Simulator {
         let t = self.steps_done as f64 * self.dt();
         for i in 0..self.others.len() {
             let m = &self.others[i];
+            if m.driver.kind == DriverKind::Constant && m.driver.braking.is_none() {
+                self.others[i].acc = 0.0;
+                continue;
+            }
             // Every other vehicle is a candidate leader, the ego included.
             let others = std::iter::once(&self.ego).chain(
                 self.others

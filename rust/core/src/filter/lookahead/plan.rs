@@ -139,6 +139,11 @@ pub struct Score {
     pub clearance: f64,
 }
 
+/// How far a score looks at a vehicle that reacts (steps): such a vehicle resolves what lies
+/// farther ahead by reacting (one that does not, a `constant` driver, is scored over the
+/// whole window: nothing but the ego will resolve a squeeze with it).
+pub const REACTING_SCORE_STEPS: usize = 40;
+
 /// How much a violation counts less per second it lies ahead (m/s).
 pub const LEAD_CREDIT: f64 = 1.0;
 
@@ -243,14 +248,17 @@ impl<'a> Tally<'a> {
 }
 
 /// The largest relative speed of a point moving along `a` at a speed in `va` and one moving along
-/// `b` at speed `vb` (either leg of each route): the norm is convex, so the extremes suffice.
-#[inline]
-fn relative_speed(a: &Route, va: (f64, f64), b: &Route, vb: f64) -> f64 {
+/// `b` at a speed in `vb` (either leg of each route): the norm is convex, so the extremes suffice.
+#[inline(always)]
+fn relative_speed(a: &Route, va: (f64, f64), b: &Route, vb: (f64, f64)) -> f64 {
     let mut r: f64 = 0.0;
     for de in [a.dir, a.then] {
         for dm in [b.dir, b.then] {
             for ve in [va.0, va.1] {
-                r = r.max((de * ve - dm * vb).norm());
+                r = r.max((de * ve - dm * vb.0).norm());
+                if vb.1 != vb.0 {
+                    r = r.max((de * ve - dm * vb.1).norm());
+                }
             }
         }
     }
@@ -280,24 +288,39 @@ fn check_spans(
         next,
         lip,
         ego_s,
+        ego_v,
         aged_spans,
+        steady,
+        horizon,
         ..
     } = scratch;
-    // The ego's path length at every step: closed form when it applies, else stepped.
+    // The ego's path length and speed at every step: closed form when it applies, else
+    // stepped; and the step from which it holds its target.
     let profile = EgoProfile::new(lim, scene.v, u, target);
+    let mut ego_hold = n;
     if profile.is_none() {
         ego_s.clear();
+        ego_v.clear();
         ego_s.push(0.0);
+        ego_v.push(scene.v);
         let inv_dt = 1.0 / dt;
         let (mut v, mut s, mut a) = (scene.v, 0.0, u);
-        for _ in 0..n {
+        for k in 1..=n {
             v = lim.next_speed(v, a);
             s += v * dt;
             ego_s.push(s);
+            ego_v.push(v);
             a = lim.toward_fast(v, target, inv_dt);
+            if ego_hold == n && ((v - target).abs() <= SPEED_EPS || a == 0.0) {
+                ego_hold = k;
+            }
         }
     }
     let s_at = |k: usize| profile.map_or_else(|| ego_s[k], |p| p.s(k));
+    let v_at = |k: usize| profile.map_or_else(|| ego_v[k], |p| p.v(k));
+    if let Some(p) = &profile {
+        ego_hold = p.k_hold.min(n);
+    }
     let v1 = lim.next_speed(scene.v, u);
     let ve = (scene.v.min(v1).min(target), scene.v.max(v1).max(target));
     let t_end = n as f64 * dt;
@@ -316,11 +339,28 @@ fn check_spans(
     active.clear();
     lip.clear();
     lip.resize(scene.others.len(), 0.0);
+    steady.clear();
+    steady.resize(scene.others.len(), n);
+    horizon.clear();
+    horizon.resize(scene.others.len(), n);
     for (m, t) in scene.others.iter().enumerate() {
-        // Either end of the span moves at a speed in [0, v_top]; at 0 the relative speed is the
-        // ego's own.
-        let v_top = spans[m].high.v_top.max(spans[m].low.v_top);
-        let rel = relative_speed(&scene.ego, ve, &t.route, v_top).max(ve.1);
+        // The distance to a span changes no faster than to either end, or than the ego moves
+        // across the route's line (the normal part of any relative velocity along it): so at
+        // most the largest relative speed over the speeds the ends reach.
+        let rel = relative_speed(&scene.ego, ve, &t.route, spans[m].speeds());
+        // From here on every speed is constant, and the rest of the window has a closed form.
+        // A score samples on to the end: the credit it gives a violation needs its step.
+        steady[m] = match until {
+            Until::Violation => ego_hold
+                .max(spans[m].low.steady_step())
+                .max(spans[m].high.steady_step())
+                .min(n),
+            Until::End(_) => n,
+        };
+        horizon[m] = match until {
+            Until::End(_) if t.bounds.reacts => REACTING_SCORE_STEPS.min(n),
+            _ => n,
+        };
         let d0 = (scene.ego.start - t.route.start).norm();
         let c_end = chk.margin + t.spread * n_end.sqrt() + t.drift * n_end;
         if d0 - rel * t_end > chk.r_safe + c_end {
@@ -339,10 +379,32 @@ fn check_spans(
             break;
         }
         let t = &scene.others[m];
+        let sp = &spans[m];
+        if k > horizon[m] {
+            next[m] = usize::MAX;
+            continue;
+        }
+        if k > steady[m] {
+            // The rest of the window in continuous time, with the margin of its end.
+            let ks = steady[m];
+            let (low, high) = (&sp.low, &sp.high);
+            let d = tail_min_span_distance(
+                &scene.ego,
+                (s_at(ks), v_at(ks)),
+                &t.route,
+                (low.s(ks), low.v(ks)),
+                (high.s(ks), high.v(ks)),
+                (n - ks) as f64 * dt,
+            );
+            let need = chk.r_safe + chk.margin + t.spread * n_end.sqrt() + t.drift * n_end;
+            if tally.sample(t.responds(), d * d, need, ks as f64 * dt) {
+                break;
+            }
+            next[m] = usize::MAX;
+            continue;
+        }
         let pe = scene.ego.at(s_at(k));
-        let d2 = t
-            .route
-            .distance2_to_span(pe, spans[m].low.s(k), spans[m].high.s(k));
+        let d2 = t.route.distance2_to_span(pe, sp.low.s(k), sp.high.s(k));
         let ka = (k + aged) as f64;
         let need = chk.r_safe + chk.margin + t.spread * ka.sqrt() + t.drift * ka;
         if tally.sample(t.responds(), d2, need, k as f64 * dt) {
@@ -350,7 +412,13 @@ fn check_spans(
         }
         // Truncation (not `floor`, a libm call without SSE4.1); 1 step while violated.
         let skip = ((d2.sqrt() - need) / lip[m]) as usize;
-        next[m] = k.saturating_add(skip.max(1));
+        // The steady step itself is sampled, so that the tail starts where a sample was taken.
+        let due = k.saturating_add(skip.max(1));
+        next[m] = if k < steady[m] {
+            due.min(steady[m])
+        } else {
+            due
+        };
     }
     tally.end()
 }
@@ -377,6 +445,11 @@ fn check_constant(
     if n_others == 0 || window == 0 {
         return tally.end();
     }
+    // How far each pair is checked: a score looks at a vehicle that reacts only so far.
+    let reach = |t: &Track| match until {
+        Until::End(_) if t.bounds.reacts => REACTING_SCORE_STEPS.min(window),
+        _ => window,
+    };
     let t_end = window as f64 * dt;
     let n_end = (window + aged) as f64;
     let c_end = |t: &Track| chk.margin + t.spread * n_end.sqrt() + t.drift * n_end;
@@ -403,7 +476,7 @@ fn check_constant(
     for (m, t) in scene.others.iter().enumerate() {
         vm[m] = t.v;
         let d0 = (scene.ego.start - t.route.start).norm();
-        let rel = relative_speed(&scene.ego, (v_lo, v_hi), &t.route, t.v);
+        let rel = relative_speed(&scene.ego, (v_lo, v_hi), &t.route, (t.v, t.v));
         if d0 - rel * t_end > chk.r_safe + c_end(t) {
             continue;
         }
@@ -425,6 +498,10 @@ fn check_constant(
                 break;
             }
             let t = &scene.others[m];
+            if k > reach(t) {
+                next[m] = usize::MAX;
+                continue;
+            }
             let d2 = (scene.ego.at(p.s(k)) - t.route.at(t.v * dt * k as f64)).norm_squared();
             let ka = (k + aged) as f64;
             let need = chk.r_safe + chk.margin + t.spread * ka.sqrt() + t.drift * ka;
@@ -441,17 +518,20 @@ fn check_constant(
         (k_end, p.s(k_end), p.v(k_end))
     } else {
         match sampled_stepwise(
-            chk, scene, u, target, window, aged, active, sm, vm, &mut tally,
+            chk, scene, u, target, window, aged, active, sm, vm, &mut tally, &reach,
         ) {
             Some(end) => end,
             None => return tally.end(),
         }
     };
-    // Constant-speed tail: the rest of the window in continuous time.
-    let rest = (window - k) as f64 * dt;
-    if rest > 0.0 {
+    // Constant-speed tail: the rest of the window (or of a pair's reach) in continuous time.
+    if window > k {
         for &m in active.iter() {
             let t = &scene.others[m];
+            if reach(t) <= k {
+                continue;
+            }
+            let rest = (reach(t) - k) as f64 * dt;
             let d = tail_min_distance(&scene.ego, s, v, &t.route, sm[m], vm[m], rest);
             // A violation in the tail is credited from the tail's start (conservative).
             if tally.sample(t.responds(), d * d, chk.r_safe + c_end(t), k as f64 * dt) {
@@ -476,6 +556,7 @@ fn sampled_stepwise(
     sm: &mut [f64],
     vm: &mut [f64],
     tally: &mut Tally<'_>,
+    reach: &impl Fn(&Track) -> usize,
 ) -> Option<(usize, f64, f64)> {
     let lim = &chk.limits;
     let dt = lim.dt;
@@ -490,6 +571,9 @@ fn sampled_stepwise(
         for &m in active {
             let t = &scene.others[m];
             sm[m] += vm[m] * dt;
+            if k > reach(t) {
+                continue;
+            }
             let d2 = (pe - t.route.at(sm[m])).norm_squared();
             let need = chk.r_safe + chk.margin + t.spread * ka.sqrt() + t.drift * ka;
             if tally.sample(t.responds(), d2, need, k as f64 * dt) {
@@ -512,7 +596,14 @@ fn sampled_stepwise(
 /// and braking as hard as the bounds allow from the next step on, the ego stays clear of that
 /// profile (braking at its a_lo until it stops) over the window. Whatever plan the ego follows,
 /// it re-plans every step; while this holds, braking is always a way to stay behind it.
-fn contingency_ok(chk: &Check, scene: &Scene<'_>, m: usize, low: &Bang, u: f64, steps: usize) -> bool {
+fn contingency_ok(
+    chk: &Check,
+    scene: &Scene<'_>,
+    m: usize,
+    low: &Bang,
+    u: f64,
+    steps: usize,
+) -> bool {
     let lim = &chk.limits;
     let dt = lim.dt;
     let v1 = lim.next_speed(scene.v, u);
@@ -522,7 +613,7 @@ fn contingency_ok(chk: &Check, scene: &Scene<'_>, m: usize, low: &Bang, u: f64, 
     let inv_dt = 1.0 / dt;
     let ego = EgoProfile::new(lim, scene.v, u, lim.v_min);
     let t = &scene.others[m];
-    let rel = relative_speed(&scene.ego, (0.0, v_top), &t.route, t.v).max(v_top);
+    let rel = relative_speed(&scene.ego, (0.0, v_top), &t.route, (low.v_bot, low.v_top));
     let lip = rel * dt + t.spread + t.drift;
     // Once both stand still the distance no longer changes.
     let ego_stop = ego.map_or(steps, |p| p.k_hold);
@@ -699,8 +790,12 @@ pub struct Scratch {
     vm: Vec<f64>,
     next: Vec<usize>,
     lip: Vec<f64>,
-    /// The ego's path length per step, when its profile has no closed form.
+    /// The ego's path length and speed per step, when its profile has no closed form.
     ego_s: Vec<f64>,
+    ego_v: Vec<f64>,
+    /// The step from which each pair's speeds are all constant, and how far it is checked.
+    steady: Vec<usize>,
+    horizon: Vec<usize>,
     /// The others' spans for a plan checked some steps after it was made.
     aged_spans: Vec<Span>,
 }
@@ -750,4 +845,134 @@ pub fn tail_min_distance(
         ta = tb;
     }
     best
+}
+
+/// The smallest distance over a duration `dur` between a point moving at constant speed along
+/// route `re` (path length and speed `ego` at the start) and the span of route `rm` between two
+/// points moving at constant speeds (`low` and `high`: path length and speed each, low ≤ high
+/// throughout), in closed form. The span's part on each leg of `rm` is a segment of a line whose
+/// ends move at constant speed between break points (either end, or the ego, passing a corner);
+/// on each piece the squared distance to it is, by where the point projects onto the line,
+/// a quadratic in time, so its minimum is at an end of the piece or at the quadratic's vertex.
+pub fn tail_min_span_distance(
+    re: &Route,
+    ego: (f64, f64),
+    rm: &Route,
+    low: (f64, f64),
+    high: (f64, f64),
+    dur: f64,
+) -> f64 {
+    let crossing = |s: f64, v: f64, corner: f64| {
+        if s < corner && v > 0.0 {
+            let t = (corner - s) / v;
+            if t > 0.0 && t < dur {
+                return t;
+            }
+        }
+        dur
+    };
+    let mut cuts = [
+        crossing(ego.0, ego.1, re.len),
+        crossing(low.0, low.1, rm.len),
+        crossing(high.0, high.1, rm.len),
+        dur,
+    ];
+    cuts.sort_by(f64::total_cmp);
+    let mut best = f64::INFINITY;
+    let mut t0 = 0.0;
+    for t1 in cuts {
+        if t1 <= t0 {
+            continue;
+        }
+        let mid = 0.5 * (t0 + t1);
+        let pe = re.at(ego.0 + ego.1 * t0);
+        let we = re.dir_at(ego.0 + ego.1 * mid) * ego.1;
+        let (a_mid, b_mid) = (low.0 + low.1 * mid, high.0 + high.1 * mid);
+        // Each leg's part of the span: an end of the span, or the leg's end (the corner).
+        let legs = [
+            (rm.start, rm.dir, f64::NEG_INFINITY, rm.len, 0.0),
+            (rm.corner(), rm.then, rm.len, f64::INFINITY, rm.len),
+        ];
+        for (base, dir, from, to, offset) in legs {
+            // (The second leg of a straight route starts infinitely far away.)
+            if b_mid < from || a_mid > to || !base.x.is_finite() || !base.y.is_finite() {
+                continue;
+            }
+            // Ends as (value at t0, rate), in path length along this leg from `base`.
+            let lo = if a_mid >= from {
+                (low.0 + low.1 * t0 - offset, low.1)
+            } else {
+                (from - offset, 0.0)
+            };
+            let hi = if b_mid <= to {
+                (high.0 + high.1 * t0 - offset, high.1)
+            } else {
+                (to - offset, 0.0)
+            };
+            // The ego in this leg's frame: along it (σ) and across it (h), both affine in time.
+            let rel = pe - base;
+            let sig = (rel.dot(&dir), we.dot(&dir));
+            let h = (dir.x * rel.y - dir.y * rel.x, dir.x * we.y - dir.y * we.x);
+            best = best.min(min_distance_to_moving_segment(sig, h, lo, hi, t1 - t0));
+        }
+        t0 = t1;
+    }
+    best
+}
+
+/// The smallest distance over [0, `dur`] from a point at (σ, h) = (sig.0 + sig.1·t,
+/// h.0 + h.1·t) in a line's frame to the segment [lo, hi] of the line (each end affine in t,
+/// lo ≤ hi): the squared distance is h² plus the squared gap along the line (lo − σ before the
+/// segment, σ − hi past it, 0 on it), each regime an interval of t and a quadratic on it.
+fn min_distance_to_moving_segment(
+    sig: (f64, f64),
+    h: (f64, f64),
+    lo: (f64, f64),
+    hi: (f64, f64),
+    dur: f64,
+) -> f64 {
+    let at = |f: (f64, f64), t: f64| f.0 + f.1 * t;
+    // The regimes change where σ crosses an end (each difference is affine: one crossing).
+    let root = |f: (f64, f64)| {
+        if f.1 != 0.0 {
+            let t = -f.0 / f.1;
+            if t > 0.0 && t < dur {
+                return t;
+            }
+        }
+        dur
+    };
+    let before = (lo.0 - sig.0, lo.1 - sig.1);
+    let past = (sig.0 - hi.0, sig.1 - hi.1);
+    let mut cuts = [root(before), root(past), dur];
+    cuts.sort_by(f64::total_cmp);
+    // min over [t0, t1] of x(t)² + y(t)² with x, y affine.
+    let min_sq = |x: (f64, f64), y: (f64, f64), t0: f64, t1: f64| {
+        let (a, b) = (x.1 * x.1 + y.1 * y.1, x.0 * x.1 + y.0 * y.1);
+        let t = if a > 0.0 { (-b / a).clamp(t0, t1) } else { t0 };
+        let (xt, yt) = (at(x, t), at(y, t));
+        let (x1, y1) = (at(x, t1), at(y, t1));
+        (xt * xt + yt * yt).min(x1 * x1 + y1 * y1)
+    };
+    let mut best = f64::INFINITY;
+    let mut t0 = 0.0;
+    for t1 in cuts {
+        if t1 < t0 {
+            continue;
+        }
+        let mid = 0.5 * (t0 + t1);
+        let gap = if at(before, mid) > 0.0 {
+            before
+        } else if at(past, mid) > 0.0 {
+            past
+        } else {
+            (0.0, 0.0)
+        };
+        best = best.min(min_sq(h, gap, t0, t1));
+        t0 = t1;
+        if t1 >= dur {
+            break;
+        }
+    }
+    best.sqrt()
 }

@@ -107,8 +107,9 @@ pub struct Bang {
     dt: f64,
     pieces: [Piece; MAX_PIECES],
     len: usize,
-    /// The largest speed the profile reaches.
+    /// The largest and the smallest speed the profile reaches.
     pub v_top: f64,
+    pub v_bot: f64,
 }
 
 impl Bang {
@@ -119,6 +120,7 @@ impl Bang {
             pieces: [Piece::default(); MAX_PIECES],
             len: 0,
             v_top: v0,
+            v_bot: v0,
         };
         let (mut k, mut s, mut v) = (0usize, 0.0, v0);
         for (a, until) in [(a1, n1), (a2, usize::MAX)] {
@@ -150,6 +152,7 @@ impl Bang {
             v += nf * dv;
             k += n;
             b.v_top = b.v_top.max(v);
+            b.v_bot = b.v_bot.min(v);
             if k >= until {
                 continue;
             }
@@ -161,6 +164,7 @@ impl Bang {
             }
             v = limit;
             b.v_top = b.v_top.max(v);
+            b.v_bot = b.v_bot.min(v);
             if k < until {
                 hold(&mut b, &mut k, &mut s, v, until);
             }
@@ -200,6 +204,17 @@ impl Bang {
         let p = self.piece(k);
         let j = (k - p.k0) as f64;
         p.s0 + self.dt * (j * p.w0 + p.dv * j * (j + 1.0) * 0.5)
+    }
+
+    /// The first step from which its speed no longer changes.
+    #[inline]
+    pub fn steady_step(&self) -> usize {
+        let p = &self.pieces[self.len - 1];
+        if p.dv == 0.0 {
+            p.k0
+        } else {
+            usize::MAX
+        }
     }
 
     /// The first step from which it stands still (None: it never stops).
@@ -343,6 +358,17 @@ impl Track {
 pub struct Span {
     pub low: Bang,
     pub high: Bang,
+}
+
+impl Span {
+    /// The smallest and the largest speed either end reaches.
+    #[inline]
+    pub fn speeds(&self) -> (f64, f64) {
+        (
+            self.low.v_bot.min(self.high.v_bot),
+            self.low.v_top.max(self.high.v_top),
+        )
+    }
 }
 
 /// The buffers of one prediction: the tracks, their spans when some vehicle is not checked at
@@ -545,15 +571,17 @@ mod tests {
         ];
         for (v0, cap, a1, n1, a2) in cases {
             let b = Bang::new(dt, v0, cap, a1, n1, a2);
-            let mut top: f64 = v0;
+            let (mut top, mut bot): (f64, f64) = (v0, v0);
             for k in 0..200 {
                 let (s, v) = stepped(dt, v0, cap, a1, n1, a2, k);
                 top = top.max(v);
+                bot = bot.min(v);
                 let what = format!("{v0} {cap} {a1} {n1} {a2} k={k}");
                 assert!((b.s(k) - s).abs() < 1e-9, "{what}: {} vs {s}", b.s(k));
                 assert!((b.v(k) - v).abs() < 1e-9, "{what}: v {} vs {v}", b.v(k));
             }
             assert!(b.v_top >= top - 1e-9, "v_top {} below {top}", b.v_top);
+            assert!(b.v_bot <= bot + 1e-9, "v_bot {} above {bot}", b.v_bot);
         }
     }
 
@@ -576,8 +604,14 @@ mod tests {
         assert_eq!(role(&ego, &main(-60.0)), Role::Behind);
         // A ramp vehicle before the merge point is not on the ego's path yet: it joins it ahead
         // of the ego when it is nearer the merge point.
-        assert_eq!(role(&ego, &ramp_route(-30.0)), Role::Merging { ahead: true });
-        assert_eq!(role(&ego, &ramp_route(-45.0)), Role::Merging { ahead: false });
+        assert_eq!(
+            role(&ego, &ramp_route(-30.0)),
+            Role::Merging { ahead: true }
+        );
+        assert_eq!(
+            role(&ego, &ramp_route(-45.0)),
+            Role::Merging { ahead: false }
+        );
         // Beside on a parallel lane 3.5 m away, or oncoming: not on the path, never joining it.
         let beside = Route::straight(Vec2::new(-30.0, 3.5), Vec2::x());
         assert_eq!(role(&ego, &beside), Role::Merging { ahead: false });
@@ -656,14 +690,30 @@ mod tests {
             v_max: 25.0,
             ..AccBounds::new(-8.0, 1.5)
         };
-        let t = Track::new(ramp_route(-30.0), 20.0, b, Role::Merging { ahead: false }, 0.0, 0.0, &RESP);
+        let t = Track::new(
+            ramp_route(-30.0),
+            20.0,
+            b,
+            Role::Merging { ahead: false },
+            0.0,
+            0.0,
+            &RESP,
+        );
         assert!(!t.is_constant() && !t.responds());
         let sp = t.span(0.1, 0);
         assert!((sp.low.s(60) - 120.0).abs() < 1e-9);
         assert!((sp.high.s(60) - stepped(0.1, 20.0, 25.0, 1.5, 0, 1.5, 60).0).abs() < 1e-9);
         // At its desired speed (an IDM driver's cap) it cannot speed up: a point.
         let idm = AccBounds { v_max: 20.0, ..b };
-        let t = Track::new(ramp_route(-30.0), 20.0, idm, Role::Merging { ahead: false }, 0.0, 0.0, &RESP);
+        let t = Track::new(
+            ramp_route(-30.0),
+            20.0,
+            idm,
+            Role::Merging { ahead: false },
+            0.0,
+            0.0,
+            &RESP,
+        );
         assert!(t.is_constant());
     }
 
