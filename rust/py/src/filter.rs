@@ -187,7 +187,7 @@ fn inputs(
 impl PySafetyFilter {
     #[new]
     #[pyo3(signature = (r_safe=8.0, eta=0.99, dt=0.1, u_min=-5.0, u_max=3.0, alpha=1.0, mode="adaptive", chance="exact", v_min=0.0, v_max=40.0, infeasible="least_violation", backup_horizon=12.0, backup_margin=0.5, others_acc_bounds=None, response_time=1.0, response_brake=4.0),
-           text_signature = "(r_safe=8.0, eta=0.99, dt=0.1, u_min=-5.0, u_max=3.0, alpha=1.0, mode='adaptive', chance='exact', v_min=0.0, v_max=40.0, infeasible='least_violation', backup_horizon=12.0, backup_margin=0.5, others_acc_bounds=(-5.0, 2.0), response_time=1.0, response_brake=4.0)")]
+           text_signature = "(r_safe=8.0, eta=0.99, dt=0.1, u_min=-5.0, u_max=3.0, alpha=1.0, mode='adaptive', chance='exact', v_min=0.0, v_max=40.0, infeasible='least_violation', backup_horizon=12.0, backup_margin=0.5, others_acc_bounds=(-8.0, 0.0), response_time=1.0, response_brake=4.0)")]
     #[allow(clippy::too_many_arguments)]
     fn new(
         r_safe: f64,

@@ -94,7 +94,7 @@ impl Default for FilterConfig {
             infeasible: InfeasibleMode::LeastViolation,
             backup_horizon: 12.0,
             backup_margin: 0.5,
-            others_acc_bounds: [-5.0, 0.0],
+            others_acc_bounds: [-8.0, 0.0],
             response_time: 1.0,
             response_brake: 4.0,
         }

@@ -23,7 +23,7 @@
 //! 1 − N·M·(1 − η) for the whole plan; the filter re-plans every step, so what matters in practice
 //! is the next few steps, and the Monte Carlo test measures the horizon-wide frequency.
 
-use super::prediction::{Bang, Role, Scene, Span, Track};
+use super::prediction::{Bang, Scene, Span, Track};
 use crate::filter::route::Route;
 
 /// The ego's acceleration and speed limits (the filter's configuration).
@@ -636,8 +636,9 @@ fn contingency_ok(
         let q = low.s(k);
         let d2 = t.route.distance2_to_span(scene.ego.at(se), q, q);
         let kf = k as f64;
-        let need = chk.r_safe + chk.margin + t.spread * kf.sqrt() + t.drift * kf;
-        if d2 < need * need {
+        let need = chk.r_safe + chk.margin + t.spread * kf.sqrt() + t.drift * kf
+            - CONTINGENCY_CREDIT * kf * dt;
+        if d2 < need * need && need > 0.0 {
             return false;
         }
         let skip = ((d2.sqrt() - need) / lip) as usize;
@@ -650,11 +651,10 @@ fn contingency_ok(
 /// contingency owed to every leader of the scene, and whether each one's can be kept. For one
 /// leader, the first actions that keep it form an interval holding `lo` whenever it is not
 /// empty (braking harder now only keeps the ego farther behind), so bisection finds its upper
-/// end. A vehicle ahead on the path whose contingency no action keeps (the ego is too close
-/// behind it) bounds the action to `lo`: braking as hard as possible is what it is owed. One
-/// that has not joined the path yet and cuts in too close (its doing) bounds the action to
-/// what falls back to its speed as fast as the bounds allow: the ego does not close in on it,
-/// and does not stop dead in the merge zone for it either.
+/// end. A leader whose contingency no action keeps (the ego is too close behind it, or it cut
+/// in too close) bounds the action to `lo`: braking as hard as possible is the response it is
+/// owed, until the gap is safe again. (Falling back only to its speed instead was measured: more
+/// collisions with it, no fewer with anyone else; docs/experiments.md.)
 pub fn contingency_bound(
     chk: &Check,
     scene: &Scene<'_>,
@@ -670,12 +670,7 @@ pub fn contingency_bound(
         }
         if !ok(lo) {
             kept = false;
-            let t = &scene.others[*m];
-            cap = if t.role == Role::Ahead {
-                lo
-            } else {
-                cap.min(chk.limits.toward(scene.v, t.v))
-            };
+            cap = lo;
             continue;
         }
         let (mut good, mut bad) = (lo, cap);
@@ -691,6 +686,9 @@ pub fn contingency_bound(
     }
     (cap, kept)
 }
+
+/// How much the contingency's required distance shrinks per second ahead (m/s).
+const CONTINGENCY_CREDIT: f64 = 1.0;
 
 /// The bisection of [`contingency_bound`] stops when the interval is this short (m/s²).
 const CONTINGENCY_TOL: f64 = 1e-3;
