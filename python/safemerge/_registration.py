@@ -1,4 +1,5 @@
-"""Gymnasium ids: SafeMerge-v0 (randomized) and one id per paper scenario in envs/paper/."""
+"""Gymnasium ids: SafeMerge-v0 (randomized), SafeMerge-Interactive-v0 (its starts with humans who
+react and vary) and one id per paper scenario in envs/paper/."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ from . import _core
 # id -> embedded scenario name
 ENV_IDS = {
     "SafeMerge-v0": "random",
+    "SafeMerge-Interactive-v0": "interactive",
     "SafeMerge-Default-v0": "default",
     "SafeMerge-Validity-v0": "validity",
     "SafeMerge-FixedVsAdaptive-v0": "fixed_vs_adaptive",

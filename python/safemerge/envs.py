@@ -72,8 +72,17 @@ _DOC = """
     Starts are resampled until recoverable: some backup maneuver of `filter="backup"` (go to v_max,
     to another vehicle's speed, or stop) keeps every vehicle at r_safe plus a noise margin over
     the look-ahead window (docs/design.md, "Look-ahead"); after `max_tries` draws ({max_tries})
-    without one, the last draw is used. The nominal alpha_bar is {alpha:g}. The paper-scenario ids
-    start from their scenario file in `envs/paper/`.
+    without one, the last draw is used (the check assumes every human keeps its speed, so the
+    starts do not depend on the humans' model nor on what the filter assumes of them). The nominal
+    alpha_bar is {alpha:g}. The paper-scenario ids start from their scenario file in
+    `envs/paper/`.
+
+    `SafeMerge-Interactive-v0` (`envs/interactive.toml`) draws the same starts, adds a main-road
+    vehicle behind the ego half the time, and gives every human a driver drawn from a mixed
+    population: IDM drivers from timid to aggressive, cooperative ones that yield at the merge
+    (cooperation level c in [0, 1]), ones that refuse and close the gap the ego aims for; each
+    may brake hard once (docs/design.md, "Drivers"). The scenarios `idm`, `idm_aggressive` and
+    `braking` give SafeMerge-v0's humans one such model each (`scenario="idm"`).
 
     ## Episode End
 
@@ -93,6 +102,8 @@ _DOC = """
 
 {filter_item}
     * `alpha`, `eta`, `r_safe`, `chance` ({chance_modes}): override the scenario's filter settings.
+    * `others_acc_bounds`: `filter="backup"`'s envelope [lo, hi] (m/s^2, lo <= 0 <= hi) of the
+      humans' accelerations; each human's own bounds (its driver model's) are clipped into it.
     * `scenario`: an embedded name, a path to a TOML file, or a dict. A dict is a whole scenario
       (the schema in the README): the fields it leaves out take the built-in defaults, not those
       of the id's scenario.
@@ -104,7 +115,10 @@ _DOC = """
 
     An unknown keyword or a bad value raises `ValueError` naming the keyword.
 
-    `info` at every step (`cost` is 1.0 when a distance is below r_safe, else 0.0):
+    `info` at every step (`cost` is 1.0 when a distance is below r_safe, else 0.0;
+    `collision_kind` k names the kind of a collision, `safemerge._core.COLLISION_KINDS[k]`:
+    "none", "ahead" (the ego hit a vehicle ahead on its path, the ego's responsibility),
+    "behind" (hit from behind), "side" (a merge or side contact)):
 
 {info_keys}
 
@@ -119,7 +133,9 @@ _DOC = """
 
     ## Version History
 
-    * v0: Initial version.
+    * v0: Initial version. `SafeMerge-Interactive-v0` and the info key `collision_kind` were
+      added later, with `filter="backup"`'s bounded prediction; SafeMerge-v0's starts and
+      dynamics did not change.
 """
 
 

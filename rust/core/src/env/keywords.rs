@@ -9,7 +9,14 @@ use crate::error::Result;
 use crate::filter::{ChanceMode, FilterConfig, FilterMode, FilterOverrides};
 
 /// The keywords that set the filter: the mode, then settings of the scenario's `filter` table.
-pub const FILTER_KEYWORDS: [&str; 5] = ["filter", "alpha", "eta", "r_safe", "chance"];
+pub const FILTER_KEYWORDS: [&str; 6] = [
+    "filter",
+    "alpha",
+    "eta",
+    "r_safe",
+    "chance",
+    "others_acc_bounds",
+];
 /// The keywords that set the env ([`EnvConfig`]).
 pub const ENV_KEYWORDS: [&str; 4] = ["action", "alpha_range", "k_nearest", "reward"];
 
@@ -24,6 +31,9 @@ pub struct Keywords {
     pub eta: Option<f64>,
     pub r_safe: Option<f64>,
     pub chance: Option<String>,
+    /// Mode `backup`: the envelope of the other vehicles' accelerations it assumes; absent: the
+    /// scenario's.
+    pub others_acc_bounds: Option<[f64; 2]>,
     /// The action layout; absent: "accel".
     pub action: Option<String>,
     /// The range of ᾱ under `action="accel_alpha"`; absent: [0, 1].
@@ -52,6 +62,7 @@ impl Keywords {
             eta: self.eta,
             r_safe: self.r_safe,
             chance: self.chance.clone(),
+            others_acc_bounds: self.others_acc_bounds,
             ..FilterOverrides::default()
         };
         overrides.apply(FilterConfig::default())?;
@@ -154,6 +165,20 @@ mod tests {
                     ..Default::default()
                 },
                 "chance",
+            ),
+            (
+                Keywords {
+                    others_acc_bounds: Some([1.0, 2.0]),
+                    ..Default::default()
+                },
+                "others_acc_bounds",
+            ),
+            (
+                Keywords {
+                    others_acc_bounds: Some([f64::NAN, 0.0]),
+                    ..Default::default()
+                },
+                "others_acc_bounds",
             ),
             (
                 Keywords {

@@ -115,8 +115,6 @@ impl FilterConfig {
             ("v_max", self.v_max),
             ("backup_horizon", self.backup_horizon),
             ("backup_margin", self.backup_margin),
-            ("others_acc_bounds[0]", self.others_acc_bounds[0]),
-            ("others_acc_bounds[1]", self.others_acc_bounds[1]),
             ("response_time", self.response_time),
             ("response_brake", self.response_brake),
         ] {
@@ -156,11 +154,11 @@ impl FilterConfig {
             ));
         }
         let [lo, hi] = self.others_acc_bounds;
-        if !(lo <= 0.0 && 0.0 <= hi) {
+        if !(lo.is_finite() && hi.is_finite() && lo <= 0.0 && 0.0 <= hi) {
             return Err(Error::param(
                 "others_acc_bounds",
                 format!("[{lo}, {hi}]"),
-                "[lo, hi] with lo <= 0 <= hi",
+                "finite [lo, hi] with lo <= 0 <= hi",
             ));
         }
         if self.response_time < 0.0 {
