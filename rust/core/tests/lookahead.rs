@@ -505,3 +505,176 @@ proptest! {
         prop_assert!(got >= grid - 80.0 * dur / n as f64 - 1e-7, "closed form {got} far below grid {grid}");
     }
 }
+
+/// The ego's path length after each step of the plan "u, then `target` as fast as the bounds
+/// allow", stepped as the simulator steps it.
+fn ego_steps(v0: f64, u: f64, target: f64, n: usize) -> Vec<f64> {
+    let l = lim();
+    let (mut v, mut s, mut a) = (v0, 0.0, u);
+    let mut out = vec![0.0];
+    for _ in 0..n {
+        v = (v + a * l.dt).clamp(l.v_min.min(v), l.v_max.max(v));
+        s += v * l.dt;
+        out.push(s);
+        a = ((target - v) / l.dt).clamp(l.bounds(v).0, l.bounds(v).1);
+    }
+    out
+}
+
+/// Another vehicle's path length after each step under the accelerations `acc(k)` (its speed
+/// within [0, cap]).
+fn other_steps(v0: f64, cap: f64, n: usize, mut acc: impl FnMut(usize, f64) -> f64) -> Vec<f64> {
+    let (mut v, mut s) = (v0, 0.0);
+    let mut out = vec![0.0];
+    for k in 0..n {
+        v = (v + acc(k, v) * DT).clamp(0.0, cap.max(v0));
+        s += v * DT;
+        out.push(s);
+    }
+    out
+}
+
+fn bounds_strategy() -> impl Strategy<Value = AccBounds> {
+    (-8.0..0.0f64, 0.0..2.5f64, 0.0..8.0f64, any::<bool>()).prop_map(|(lo, hi, extra, reacts)| {
+        AccBounds {
+            lo,
+            hi,
+            v_max: 15.0 + extra * 3.0,
+            reacts,
+        }
+    })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 300, ..ProptestConfig::default() })]
+
+    /// The plan check against rollouts of the others under random acceleration profiles within
+    /// what the prediction assumes of each ([`Track::span`]): a vehicle not on the ego's path
+    /// accelerates anywhere in [0, a_hi] up to its cap (it is checked from its speed up to its
+    /// highest profile); one behind that responds accelerates at most a_hi within the response
+    /// time, then brakes at least as it owes; one ahead keeps its speed (its braking is the
+    /// contingency's, tested below). A valid plan keeps every rollout clear at every step; an
+    /// invalid one is violated by some rollout of a grid, up to the slack of the continuous-time
+    /// tail (half the largest relative speed times Δt, and its window-end margin).
+    #[test]
+    fn plan_check_agrees_with_rollouts_within_the_bounds(
+        ego in car(), others in prop::collection::vec((car(), bounds_strategy()), 1..4),
+        frac in 0.0..1.0f64, which in 0usize..5, seed in any::<u64>(),
+    ) {
+        use rand::{Rng, SeedableRng};
+        let cars: Vec<Car> = others.iter().map(|(c, _)| *c).collect();
+        let bounds: Vec<AccBounds> = others.iter().map(|(_, b)| *b).collect();
+        let mut pred = tracks_with(&ego, &cars, &bounds, 0.05);
+        let tracks = pred.tracks.clone();
+        let sc = scene(&ego, &mut pred);
+        let l = lim();
+        let (lo, hi) = l.bounds(ego.v);
+        let u = lo + frac * (hi - lo);
+        let target = match which { 0 => l.v_min, 1 => l.v_max, k => cars[(k - 2) % cars.len()].v };
+        let n = 80;
+        let got = check_plan(&chk(), &sc, u, target, Window::fresh(n), &mut Scratch::default());
+        let es = ego_steps(ego.v, u, target, n);
+        let re = route(&ego);
+        let c = chk();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        // The smallest clearance over the steps of one rollout of vehicle m.
+        let clearance = |m: usize, os: &[f64]| {
+            let t = &tracks[m];
+            (1..=n).map(|k| {
+                let d = (re.at(es[k]) - t.route.at(os[k])).norm();
+                d - c.r_safe - c.margin - t.spread * (k as f64).sqrt()
+            }).fold(f64::INFINITY, f64::min)
+        };
+        let mut worst = f64::INFINITY;
+        let mut rel_max: f64 = 0.0;
+        for (m, t) in tracks.iter().enumerate() {
+            let b = t.bounds;
+            let cap = b.v_max;
+            rel_max = rel_max.max(40.0 + cap.max(t.v));
+            let mut rollouts: Vec<Vec<f64>> = Vec::new();
+            match (t.role, t.responds()) {
+                (Role::Behind, true) => {
+                    // Within the response time at most a_hi; then at most the braking owed.
+                    let owed = b.hi.min(b.lo.max(-RESPONSE.brake));
+                    for j in 0..6 {
+                        rollouts.push(other_steps(t.v, cap, n, |k, _| {
+                            let top = if k < RESPONSE.steps { b.hi } else { owed };
+                            if j == 0 { top } else { rng.random_range(b.lo..=top.max(b.lo)) }
+                        }));
+                    }
+                }
+                (Role::Merging { .. }, _) | (Role::Behind, false) => {
+                    let top = if t.is_constant() { 0.0 } else { b.hi.max(0.0) };
+                    for j in 0..=20 {
+                        let a = top * j as f64 / 20.0;
+                        rollouts.push(other_steps(t.v, cap, n, |_, _| a));
+                    }
+                    for _ in 0..6 {
+                        rollouts.push(other_steps(t.v, cap, n, |_, _| rng.random_range(0.0..=top.max(1e-12))));
+                    }
+                }
+                (Role::Ahead, _) => rollouts.push(other_steps(t.v, cap, n, |_, _| 0.0)),
+            }
+            for os in &rollouts {
+                worst = worst.min(clearance(m, os));
+            }
+        }
+        if got.valid {
+            prop_assert!(worst >= -1e-9, "valid, but a rollout comes {worst} m too close");
+        } else {
+            let slack = 0.5 * rel_max * DT + 0.05 * (n as f64).sqrt() + 0.1;
+            prop_assert!(worst < slack, "invalid, but every rollout keeps {worst} m");
+        }
+    }
+
+    /// The contingency against rollouts of a braking leader: when it can be kept, after the
+    /// first action at its bound and braking from the next step, the ego stays clear (less the
+    /// credit for how far ahead) of the leader under any braking within its bounds.
+    #[test]
+    fn the_contingency_holds_against_any_braking_within_the_bounds(
+        gap in 8.0..60.0f64, v_e in 5.0..30.0f64, v_m in 0.0..30.0f64, lo_m in -8.0..-0.5f64,
+        seed in any::<u64>(),
+    ) {
+        use rand::{Rng, SeedableRng};
+        let ego = Car { ramp: false, s: -80.0, v: v_e };
+        let lead = Car { ramp: false, s: -80.0 + gap, v: v_m };
+        let mut pred = tracks_with(&ego, &[lead], &[AccBounds::new(lo_m, 0.0)], 0.0);
+        let sc = scene(&ego, &mut pred);
+        prop_assert_eq!(sc.leaders.len(), 1);
+        let l = lim();
+        let (lo, hi) = l.bounds(ego.v);
+        let n = 120;
+        let (cap, kept) = contingency_bound(&chk(), &sc, lo, hi, n);
+        prop_assert!((lo..=hi).contains(&cap));
+        if !kept {
+            prop_assert_eq!(cap, lo);
+            return Ok(());
+        }
+        let c = chk();
+        // The smallest clearance (less the credit) of the ego braking from the next step after
+        // `u`, behind the leader under the braking `acc`.
+        let clearance = |u: f64, acc: &mut dyn FnMut() -> f64| {
+            let es = ego_steps(ego.v, u, l.v_min, n);
+            let os = other_steps(v_m, f64::INFINITY, n, |_, _| acc());
+            (1..=n)
+                .map(|k| {
+                    let need = c.r_safe + c.margin - 1.0 * k as f64 * DT;
+                    let d = gap + os[k] - es[k];
+                    if need > 0.0 { d - need } else { f64::INFINITY }
+                })
+                .fold(f64::INFINITY, f64::min)
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        for j in 0..8 {
+            let mut acc = || if j == 0 { lo_m } else { rng.random_range(lo_m..=0.0) };
+            let worst = clearance(cap, &mut acc);
+            prop_assert!(worst >= -1e-9, "{worst} m too close behind a leader braking (rollout {j})");
+        }
+        // The bound is the largest such action: a little more, and the hardest braking gets the
+        // ego too close.
+        if cap < hi - 0.01 {
+            let worst = clearance(cap + 0.01, &mut || lo_m);
+            prop_assert!(worst < 0.01, "{} m/s² more still keeps {worst} m", 0.01);
+        }
+    }
+}
