@@ -21,6 +21,7 @@ import csv
 import json
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -69,8 +70,9 @@ def policy_spec(name: str) -> str:
     return PPO if name == "ppo" else name
 
 
-def study_cell(human: str, policy: str, mode: str, episodes: int, seed: int, chunk: int) -> dict:
-    """One row: `episodes` episodes (seeds seed + i) of `policy` under `mode` among `human`s."""
+def study_cell(human: str, policy: str, mode: str, episodes: int, seed: int, chunk: int, envelope=None) -> dict:
+    """One row: `episodes` episodes (seeds seed + i) of `policy` under `mode` among `human`s;
+    `envelope`: the filter's others_acc_bounds (None: the default)."""
     scenario = HUMANS[human]
     kinds = np.zeros(len(_core.COLLISION_KINDS), dtype=np.int64)
     below = success = after_valid = 0
@@ -80,6 +82,8 @@ def study_cell(human: str, policy: str, mode: str, episodes: int, seed: int, chu
     for start in range(0, episodes, chunk):
         n = min(chunk, episodes - start)
         pol = make_policy(policy_spec(policy), seed + start, scenario)
+        if envelope is not None:
+            pol = replace(pol, env_kwargs={**pol.env_kwargs, "others_acc_bounds": tuple(envelope)})
         name = name or pol.name
         r = run_episodes(pol, mode, n, seed + start, scenario)
         hit = r["collision"]
@@ -95,6 +99,7 @@ def study_cell(human: str, policy: str, mode: str, episodes: int, seed: int, chu
         "humans": human,
         "policy": policy if policy == "ppo" else name,
         "filter": mode,
+        "others_acc_bounds": list(envelope) if envelope is not None else None,
         "episodes": episodes,
         "collisions": collisions,
         "ego_responsible": ego,
@@ -115,6 +120,7 @@ def main(argv=None) -> int:
     p.add_argument("--humans", type=comma_list(HUMANS), default=list(HUMANS), help="kinds of human, comma-separated")
     p.add_argument("--policies", type=comma_list(), default=list(POLICIES), help="policies, comma-separated: random, constant, full, gap, ppo or a model path")
     p.add_argument("--modes", type=comma_list(_core.FILTER_MODES), default=list(MODES), help="filter modes, comma-separated")
+    p.add_argument("--others-acc-bounds", type=float, nargs=2, metavar=("LO", "HI"), default=None, help="the backup filter's envelope of the humans' accelerations (default: the filter's)")
     p.add_argument("--chunk", type=positive_int, default=50000, help="envs per Rust batch")
     p.add_argument("--out", default="runs/safety", help="output folder")
     p.add_argument("--force", action="store_true", help="overwrite earlier results in --out")
@@ -131,7 +137,7 @@ def main(argv=None) -> int:
     for human in args.humans:
         for policy in args.policies:
             for mode in args.modes:
-                rows.append(study_cell(human, policy, mode, args.episodes, args.seed, args.chunk))
+                rows.append(study_cell(human, policy, mode, args.episodes, args.seed, args.chunk, args.others_acc_bounds))
                 table = format_rows(rows).splitlines()
                 print("\n".join(table if len(rows) == 1 else table[-1:]), flush=True)
                 (out / "safety.json").write_text(json.dumps({"args": vars(args), "rows": rows}, indent=2))
