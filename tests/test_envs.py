@@ -210,6 +210,8 @@ def test_step_before_reset_raises_gymnasium_error():
         ({"render_mode": "ascii"}, "render_mode"),
         ({"reward": {"w_bogus": 1.0}}, "reward"),
         ({"scenario": "nowhere"}, "scenario"),
+        ({"others_acc_bounds": (1.0, 2.0)}, "others_acc_bounds"),
+        ({"others_acc_bounds": (float("nan"), 0.0)}, "others_acc_bounds"),
     ],
 )
 # gymnasium.make itself warns about an unknown render_mode before the env raises.
@@ -499,3 +501,23 @@ def test_render_fps_follows_the_scenarios_dt_in_every_env():
     assert venv.metadata["render_fps"] == 20
     assert make_vec_env(2, seed=0, scenario=scn).get_attr("metadata")[0]["render_fps"] == 20
     assert gym.make("SafeMerge-v0").metadata["render_fps"] == 10
+
+
+def test_interactive_env_reports_the_kind_of_every_collision():
+    """SafeMerge-Interactive-v0 without a filter at full throttle runs into its humans; every
+    info names the kind of its collision by COLLISION_KINDS (0: none), and the kinds are
+    those of the step record."""
+    env = gym.make("SafeMerge-Interactive-v0", filter="none")
+    kinds = []
+    for seed in range(40):
+        env.reset(seed=seed)
+        while True:
+            *_, term, trunc, info = env.step(np.ones(1, dtype=np.float32))
+            assert (info["collision_kind"] != 0) == info["collision"]
+            if info["collision"]:
+                kinds.append(sm._core.COLLISION_KINDS[info["collision_kind"]])
+            if term or trunc:
+                break
+    assert len(kinds) > 10 and set(kinds) <= {"ahead", "behind", "side"}
+    assert "ahead" in kinds  # full throttle into a vehicle ahead is the ego's own doing
+    assert sm._core.COLLISION_KINDS[0] == "none"

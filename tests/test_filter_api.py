@@ -165,3 +165,92 @@ def test_config_is_a_property_with_the_constructors_arguments():
     cfg = flt.config
     assert isinstance(cfg, dict) and cfg["r_safe"] == 6.0 and cfg["mode"] == "backup" and cfg["backup_margin"] == 0.25
     assert sm.SafetyFilter(**cfg).config == cfg
+
+
+def _scene_steps(n_steps=60):
+    """A straight-line scene stepped at constant speeds: the ego, a slower vehicle ahead, one on
+    the next lane behind, one passing on the other side."""
+    pos = np.array([[40.0, 0.0], [-30.0, -3.5], [10.0, 4.0]])
+    vel = np.array([[16.0, 0.0], [18.0, 0.0], [25.0, 0.0]])
+    ego, ego_v = np.zeros(2), np.array([20.0, 0.0])
+    for _ in range(n_steps):
+        yield ego.copy(), ego_v.copy(), pos.copy(), vel.copy()
+        ego += ego_v * 0.1
+        pos += vel * 0.1
+
+
+def test_others_id_keeps_a_commitment_on_its_vehicle_however_the_arrays_are_ordered():
+    """A caller that orders its vehicles differently at every call gets, with ids, exactly the
+    decisions of one that never does: the committed "follow vehicle m" names the vehicle."""
+    rng = np.random.default_rng(0)
+    plain, shuffled = sm.SafetyFilter(mode="backup"), sm.SafetyFilter(mode="backup")
+    codes = set()
+    for ego, ego_v, pos, vel in _scene_steps():
+        a = plain.filter(ego, ego_v, [1, 0], pos, vel, 1.5)
+        perm = rng.permutation(3)
+        b = shuffled.filter(ego, ego_v, [1, 0], pos[perm], vel[perm], 1.5, others_id=[7 * int(i) for i in perm])
+        assert (a.u, a.feasible, a.backup_accepted) == (b.u, b.feasible, b.backup_accepted)
+        # The same maneuver: follow the same vehicle, reported by its place in this call.
+        if a.backup >= 3:
+            assert perm[b.backup - 3] == a.backup - 3
+        else:
+            assert a.backup == b.backup
+        codes.add(a.backup)
+    assert any(c >= 3 for c in codes), "the scene never committed to following a vehicle"
+
+
+def test_without_ids_a_follow_commitment_is_not_carried_to_another_vehicle():
+    """Without ids the filter cannot know who is who after a reorder: it drops a commitment to
+    follow a vehicle rather than follow whichever vehicle is now at that place. The next call is
+    then the one a fresh filter makes."""
+    steps = list(_scene_steps(2))
+    flt = sm.SafetyFilter(mode="backup")
+    ego, ego_v, pos, vel = steps[0]
+    first = flt.filter(ego, ego_v, [1, 0], pos, vel, 1.5)
+    assert first.backup >= 3
+    ego, ego_v, pos, vel = steps[1]
+    perm = [2, 0, 1]
+    again = flt.filter(ego, ego_v, [1, 0], pos[perm], vel[perm], 1.5)
+    fresh = sm.SafetyFilter(mode="backup").filter(ego, ego_v, [1, 0], pos[perm], vel[perm], 1.5)
+    assert (again.u, again.backup, again.backup_min_distance) == (fresh.u, fresh.backup, fresh.backup_min_distance)
+
+
+def test_bounds_on_a_braking_leader_make_the_filter_keep_a_braking_distance():
+    """20 m behind a leader at equal speed: assumed to keep its speed, full throttle is kept
+    (following it stays clear); assumed able to brake at 8 m/s² (harder than the ego can), the
+    ego is held back: braking from the next step must keep it behind the leader's stop."""
+    args = ([0, 0], [20, 0], [1, 0], [[20, 0]], [[20, 0]], 3.0)
+    keeps = sm.SafetyFilter(mode="backup").filter(*args, others_acc_bounds=[[0.0, 0.0]])
+    brakes = sm.SafetyFilter(mode="backup").filter(*args, others_acc_bounds=[[-8.0, 0.0]])
+    assert keeps.u == pytest.approx(3.0) and keeps.feasible
+    assert brakes.u < 0.0
+    # The envelope caps what a call may give: [-8, 0] clipped into [-2, 0] is [-2, 0].
+    capped = sm.SafetyFilter(mode="backup", others_acc_bounds=(-2.0, 0.0)).filter(*args, others_acc_bounds=[[-8.0, 0.0]])
+    assert capped.u > brakes.u
+
+
+@pytest.mark.parametrize(
+    "override, field",
+    [
+        ({"others_acc_bounds": [[1.0, -1.0]]}, r"others_acc_bounds\[0\]"),
+        ({"others_acc_bounds": [[float("nan"), 0.0]]}, "others_acc_bounds"),
+        ({"others_acc_bounds": [[-1.0, 0.0], [-1.0, 0.0]]}, "others_acc_bounds"),
+        ({"others_acc_bounds": [-1.0, 0.0]}, "others_acc_bounds"),
+        ({"others_id": [1, 2]}, "others_id"),
+        ({"others_id": [1.5]}, r"others_id\[0\]"),
+        ({"others_id": "a"}, "others_id"),
+    ],
+)
+def test_bad_bounds_and_ids_name_the_argument(override, field):
+    args = dict(ego_pos=[0.0, 0.0], ego_vel=[20.0, 0.0], ego_dir=[1.0, 0.0], others_pos=[[15.0, 0.0]], others_vel=[[15.0, 0.0]], u_nominal=0.0)
+    args.update(override)
+    with pytest.raises(ValueError, match=field):
+        sm.SafetyFilter(mode="backup").filter(**args)
+
+
+def test_duplicate_ids_and_a_bad_envelope_are_refused():
+    with pytest.raises(ValueError, match=r"others_id\[1\]"):
+        sm.SafetyFilter(mode="backup").filter([0, 0], [20, 0], [1, 0], [[15, 0], [30, 0]], [[15, 0], [15, 0]], 0.0, others_id=[3, 3])
+    for bad in [(1.0, 2.0), (-1.0, -0.5), (float("nan"), 0.0)]:
+        with pytest.raises(ValueError, match="others_acc_bounds"):
+            sm.SafetyFilter(others_acc_bounds=bad)

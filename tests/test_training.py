@@ -203,3 +203,23 @@ def test_evaluation_of_an_unknown_scenario_is_one_line(tmp_path, capsys, trainin
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "`scenario`" in err and "nosuch" in err, err
     assert not (tmp_path / "eval").exists()
+
+
+def test_safety_study_counts_collisions_by_kind(tmp_path, training_on_path):
+    """The study's rows: collisions split into the ego-responsible ones and the rest, by kind,
+    for every kind of human; a second run refuses to overwrite the first."""
+    from training import safety_study
+
+    out = tmp_path / "safety"
+    argv = ["--episodes", "60", "--humans", "constant,interactive", "--policies", "full", "--modes", "none,backup", "--out", str(out)]
+    assert safety_study.main(argv) == 0
+    rows = json.loads((out / "safety.json").read_text())["rows"]
+    assert [(r["humans"], r["filter"]) for r in rows] == [("constant", "none"), ("constant", "backup"), ("interactive", "none"), ("interactive", "backup")]
+    for r in rows:
+        assert r["collisions"] == r["ego_responsible"] + r["other"] == r["kind_ahead"] + r["kind_behind"] + r["kind_side"]
+        assert r["ego_responsible"] == r["kind_ahead"] and 0.0 <= r["success_rate"] <= 1.0
+    cell = {(r["humans"], r["filter"]): r for r in rows}
+    assert cell[("interactive", "none")]["ego_responsible"] > 0  # full throttle, no filter
+    assert cell[("constant", "backup")]["collisions"] == 0
+    with pytest.raises(SystemExit):
+        safety_study.main(argv)

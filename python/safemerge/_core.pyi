@@ -92,6 +92,9 @@ class SafetyFilter:
         infeasible: str = "least_violation",
         backup_horizon: float = 12.0,
         backup_margin: float = 0.5,
+        others_acc_bounds: ArrayLike = (-8.0, 0.0),
+        response_time: float = 1.0,
+        response_brake: float = 4.0,
     ) -> None: ...
     def filter(
         self,
@@ -107,6 +110,8 @@ class SafetyFilter:
         others_noise_cov: Optional[ArrayLike] = None,
         others_acc: Optional[ArrayLike] = None,
         alpha_nominal: Optional[float] = None,
+        others_acc_bounds: Optional[ArrayLike] = None,
+        others_id: Optional[Sequence[int]] = None,
     ) -> FilterResult: ...
     def filter_planar(
         self,
