@@ -21,6 +21,25 @@ fn others(m: usize) -> Vec<Agent> {
         .collect()
 }
 
+/// M other vehicles around the ego on its lane and the next one, at gaps that leave the
+/// look-ahead a valid plan (in `others`, the third vehicle starts 8.5 m from the ego, inside
+/// R_safe plus the margin: every call of mode `backup` there finds no plan valid).
+fn spaced_others(m: usize) -> Vec<Agent> {
+    (0..m)
+        .map(|i| {
+            let k = i as f64;
+            let (x, y, v) = match i % 3 {
+                0 => (40.0 + 30.0 * k, 0.0, 19.0),  // ahead on the ego's lane
+                1 => (-35.0 - 30.0 * k, 0.0, 20.0), // behind on it
+                _ => (10.0 - 20.0 * k, -9.0, 20.0), // beside, on the next lane
+            };
+            let mut a = Agent::new(Vec2::new(x, y), Vec2::new(v, 0.0));
+            a.noise_cov = safemerge_core::Mat2::new(0.04, 0.01, 0.01, 0.04);
+            a
+        })
+        .collect()
+}
+
 /// One 1-D filter call along +x with ū = 1, the unit every filter bench times.
 fn filter_once(flt: &mut SafetyFilter, ego: &Agent, others: &[Agent]) -> FilterStep {
     flt.filter(black_box(&FilterInput {
@@ -52,6 +71,25 @@ fn filter_1d(c: &mut Criterion) {
         }
         g.finish();
     }
+    // Mode `backup` where a plan is valid (the calls a merge makes at almost every step).
+    let mut g = c.benchmark_group("filter_1d_backup_valid");
+    let ego = Agent::new(Vec2::new(0.0, 0.0), Vec2::new(20.0, 0.0));
+    for m in [1usize, 3, 8] {
+        let os = spaced_others(m);
+        let mut flt = SafetyFilter::new(FilterConfig {
+            mode: FilterMode::Backup,
+            ..FilterConfig::default()
+        })
+        .unwrap();
+        assert!(
+            filter_once(&mut flt, &ego, &os).feasible,
+            "M = {m}: no valid plan"
+        );
+        g.bench_with_input(BenchmarkId::from_parameter(m), &m, |b, _| {
+            b.iter(|| filter_once(&mut flt, &ego, &os))
+        });
+    }
+    g.finish();
 }
 
 fn random_scenario(mode: FilterMode) -> Scenario {
