@@ -1,12 +1,29 @@
-//! Seeded episodes of SafeMerge-v0 (the `random` scenario) per policy and filter mode, in
-//! parallel: collisions, episodes below R_safe, success, mean |u − ū|, and the seeds that
-//! collide. Episode i is seeded seed + i, as env i of a batch; the random policy's stream is
-//! seeded per episode, so any split gives the same rows.
+//! Seeded episodes of a scenario (default `random`, SafeMerge-v0's) per policy and filter mode,
+//! in parallel: collisions (and of them the ego-responsible ones: the ego hit a vehicle ahead on
+//! its path), episodes below R_safe, success, mean |u − ū|, and the seeds that collide. Episode
+//! i is seeded seed + i, as env i of a batch; the random policy's stream is seeded per episode,
+//! so any split gives the same rows. Policies: `constant` (ū = 0), `random`, `full` (throttle).
+//! The scenario is a built-in name or a TOML path (the kinds of human: `envs/humans/*.toml`,
+//! `interactive`).
 //!
 //!     cargo run --release -p safemerge-core --example safety_study -- 1000000 0 adaptive,backup
+//!     cargo run --release -p safemerge-core --example safety_study -- \
+//!         1000000 1000000 adaptive,backup random,constant,full envs/humans/braking.toml
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 use safemerge_core::*;
+
+const POLICIES: [&str; 3] = ["constant", "random", "full"];
+
+/// One episode's outcome.
+struct Outcome {
+    /// The collision's kind (0: none; `Contact::code`).
+    kind: i64,
+    below: bool,
+    success: bool,
+    sum_du: f64,
+    steps: u64,
+}
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
@@ -24,14 +41,26 @@ fn main() {
         .split(',')
         .map(String::from)
         .collect();
-    println!("policy    mode       episodes  collisions  below_R_safe  success  |u-ū|    wall_s  colliding seeds (first 30)");
+    if let Some(p) = policies.iter().find(|p| !POLICIES.contains(&p.as_str())) {
+        panic!("policy {p:?}: choose from {POLICIES:?}");
+    }
+    let scenario = args.get(5).map_or("random", |s| s.as_str());
+    let base = if scenario.ends_with(".toml") {
+        Scenario::load(scenario)
+    } else {
+        Scenario::named(scenario)
+    }
+    .unwrap_or_else(|e| panic!("scenario {scenario:?}: {e}"));
+    let ahead = Contact::Ahead.code();
+    println!("scenario {}", base.name);
+    println!("policy    mode       episodes  collisions  ego_resp  below_R_safe  success  |u-ū|    wall_s  colliding seeds (first 30)");
     for policy in &policies {
         for &mode in &modes {
-            let mut scn = Scenario::named("random").unwrap();
+            let mut scn = base.clone();
             scn.filter.mode = mode;
             let (lo, hi) = (scn.filter.u_min, scn.filter.u_max);
             let t = std::time::Instant::now();
-            let res: Vec<(bool, bool, bool, f64, u64)> = (0..n)
+            let res: Vec<Outcome> = (0..n)
                 .into_par_iter()
                 .map_init(
                     || MergeEnv::new(scn.clone(), EnvConfig::default(), seed0).unwrap(),
@@ -40,44 +69,52 @@ fn main() {
                         let mut obs = vec![0f32; env.obs_dim()];
                         env.reset(Some(seed), &mut obs);
                         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-                        let (mut col, mut vio, mut suc, mut du, mut steps) =
-                            (false, false, false, 0.0, 0u64);
+                        let mut o = Outcome {
+                            kind: 0,
+                            below: false,
+                            success: false,
+                            sum_du: 0.0,
+                            steps: 0,
+                        };
                         loop {
                             let a = match policy.as_str() {
                                 "random" => rng.random_range(-1.0..=1.0),
+                                "full" => 1.0,
                                 _ => 2.0 * (0.0 - lo) / (hi - lo) - 1.0, // ū = 0
                             };
                             let tr = env.step(&[a], &mut obs).unwrap();
-                            col |= tr.info.collision;
-                            vio |= tr.info.cost > 0.0;
-                            suc |= tr.info.success;
-                            du += (tr.info.filter.u - tr.info.u_nominal).abs();
-                            steps += 1;
+                            if tr.info.collision && o.kind == 0 {
+                                o.kind = tr.info.collision_kind;
+                            }
+                            o.below |= tr.info.cost > 0.0;
+                            o.success |= tr.info.success;
+                            o.sum_du += (tr.info.filter.u - tr.info.u_nominal).abs();
+                            o.steps += 1;
                             if tr.terminated || tr.truncated {
                                 break;
                             }
                         }
-                        (col, vio, suc, du, steps)
+                        o
                     },
                 )
                 .collect();
-            let count =
-                |f: fn(&(bool, bool, bool, f64, u64)) -> bool| res.iter().filter(|r| f(r)).count();
-            let du: f64 = res.iter().map(|r| r.3).sum();
-            let steps: u64 = res.iter().map(|r| r.4).sum();
+            let count = |f: &dyn Fn(&Outcome) -> bool| res.iter().filter(|r| f(r)).count();
+            let du: f64 = res.iter().map(|r| r.sum_du).sum();
+            let steps: u64 = res.iter().map(|r| r.steps).sum();
             let seeds: Vec<u64> = res
                 .iter()
                 .enumerate()
-                .filter(|(_, r)| r.0)
+                .filter(|(_, r)| r.kind != 0)
                 .map(|(i, _)| seed0 + i as u64)
                 .take(30)
                 .collect();
             println!(
-                "{policy:9} {:9} {n:9} {:11} {:13} {:8.4} {:7.4} {:7.1}  {seeds:?}",
+                "{policy:9} {:9} {n:9} {:11} {:9} {:13} {:8.4} {:7.4} {:7.1}  {seeds:?}",
                 mode.name(),
-                count(|r| r.0),
-                count(|r| r.1),
-                count(|r| r.2) as f64 / n as f64,
+                count(&|r| r.kind != 0),
+                count(&|r| r.kind == ahead),
+                count(&|r| r.below),
+                count(&|r| r.success) as f64 / n as f64,
                 du / steps as f64,
                 t.elapsed().as_secs_f64()
             );

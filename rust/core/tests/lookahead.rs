@@ -658,7 +658,8 @@ proptest! {
             let os = other_steps(v_m, f64::INFINITY, n, |_, _| acc());
             (1..=n)
                 .map(|k| {
-                    let need = c.r_safe + c.margin - 1.0 * k as f64 * DT;
+                    // The credit: 1 m per second ahead, at most 3 m (contingency.rs).
+                    let need = c.r_safe + c.margin - (1.0 * k as f64 * DT).min(3.0);
                     let d = gap + os[k] - es[k];
                     if need > 0.0 { d - need } else { f64::INFINITY }
                 })

@@ -301,11 +301,29 @@ impl Lookahead {
             };
         }
         // 3. No plan is valid (a human beyond the bounds, noise beyond the margin, or a start
-        //    with no way out): from this state, the plan that comes closest to valid. The
-        //    committed plan is tried first, over the steps left of its window (so that it wins
-        //    ties and keeps ageing while it is followed), then each maneuver after its own first
-        //    action and after u0. The choice is made afresh at every step; the chosen plan is
-        //    committed, to be checked first at the next one.
+        //    with no way out): from this state, the plan that comes closest to valid. A committed
+        //    plan that is nearly valid (it keeps R_safe and the noise part of the margin, and
+        //    lost only the constant part c₀, as noise does by millimetres) is kept: following
+        //    it is what recovers when the humans keep to the bounds. Otherwise the committed plan is tried first, over the steps left of its window (so that it
+        //    wins ties and keeps ageing while it is followed), then each maneuver after its own
+        //    first action and after u0. The choice is made afresh at every step; the chosen
+        //    plan is committed, to be checked first at the next one.
+        if let Some((b, w)) = live {
+            let target = b.target(&lim, scene);
+            let u = lim.toward(scene.v, target).min(cap);
+            if let Some((score, dist)) = score_plan(chk, scene, u, target, w, scratch, None) {
+                if score.clearance >= -chk.margin {
+                    self.commit(b, w, scene);
+                    return Decision {
+                        u,
+                        backup: Some(b),
+                        accepted: false,
+                        valid: false,
+                        min_distance: dist,
+                    };
+                }
+            }
+        }
         let candidates = live
             .iter()
             .map(|&(b, w)| (b.target(&lim, scene), b, w, None))

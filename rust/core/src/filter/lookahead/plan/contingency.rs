@@ -50,7 +50,7 @@ fn contingency_ok(
         let d2 = t.route.distance2_to_span(scene.ego.at(se), q, q);
         let kf = k as f64;
         let need = chk.r_safe + chk.margin + t.spread * kf.sqrt() + t.drift * kf
-            - CONTINGENCY_CREDIT * kf * dt;
+            - (CONTINGENCY_CREDIT * kf * dt).min(CONTINGENCY_CREDIT_MAX);
         if d2 < need * need && need > 0.0 {
             return false;
         }
@@ -102,6 +102,12 @@ pub fn contingency_bound(
 
 /// How much the contingency's required distance shrinks per second ahead (m/s).
 const CONTINGENCY_CREDIT: f64 = 1.0;
+
+/// The credit's total (m): the worst case may end closer than R_safe by this much, no more.
+/// Uncapped, a stop of 4 s or more was credited below a vehicle length in the default scenarios
+/// (R_safe 8 m, vehicles 5 m long), and the ego hit a lead that braked at 8 m/s² to a stop
+/// (`envs/humans/braking.toml`, seed 44753).
+const CONTINGENCY_CREDIT_MAX: f64 = 3.0;
 
 /// The bisection of [`contingency_bound`] stops when the interval is this short (m/s²).
 const CONTINGENCY_TOL: f64 = 1e-3;
