@@ -10,7 +10,8 @@
 //! checked with (recursive feasibility, noise-free, within the bounds).
 
 use super::plan::{
-    check_plan, contingency_bound, score_plan, Check, Limits, PlanCheck, Score, Scratch, Window,
+    check_plan, contingency_bound, contingency_holds, score_plan, Check, Limits, PlanCheck, Score,
+    Scratch, Window,
 };
 use super::prediction::{Prediction, Scene};
 
@@ -62,7 +63,7 @@ enum Commitment {
 pub struct Decision {
     /// The action to apply.
     pub u: f64,
-    /// The maneuver of the applied plan (None: no other vehicle, no plan to report).
+    /// The maneuver of the applied plan (None: no plan to report, as with no other vehicle).
     pub backup: Option<Maneuver>,
     /// The first stage (the action proposed to the look-ahead) passed it unchanged.
     pub accepted: bool,
@@ -187,23 +188,36 @@ impl Lookahead {
     ) -> Decision {
         let window = Window::fresh(steps);
         let lim = chk.limits;
-        // What the vehicles ahead that may brake are owed bounds every action from above.
-        let (lo, hi) = lim.bounds(scene.v);
-        let (cap, owed) = contingency_bound(chk, scene, lo, hi, steps);
-        let first = u0.min(cap);
         let live = self.live_commit(scene);
-        // The common, cheap case first: the committed backup stays valid after u0. Only when it
-        // does not are the other candidates needed, and ordered.
-        if let Some((b, _)) = live {
+        // The common, cheap case first: u0 keeps what the vehicles ahead that may brake are owed
+        // and the committed backup stays valid after it. Only when it does not are the bound on
+        // every action (a bisection per vehicle ahead) and the other candidates needed.
+        let u0_owed = contingency_holds(chk, scene, u0, steps);
+        let committed_valid_after = |work: &mut Work, u: f64| {
+            let (b, _) = live?;
             let pc = check_plan(
                 chk,
                 scene,
-                first,
+                u,
                 b.target(&lim, scene),
                 window,
                 &mut work.scratch,
             );
-            if pc.valid {
+            pc.valid.then_some((b, pc))
+        };
+        if u0_owed {
+            if let Some((b, pc)) = committed_valid_after(work, u0) {
+                return self.accept(u0, b, window, pc, scene);
+            }
+        }
+        let (lo, hi) = lim.bounds(scene.v);
+        let (cap, owed) = contingency_bound(chk, scene, lo, hi, steps);
+        // The actions that keep the contingency form an interval from `lo`: when u0 keeps it,
+        // every action up to u0 does, whatever the bisection's last step fell short by.
+        let cap = if u0_owed { cap.max(u0) } else { cap };
+        let first = u0.min(cap);
+        if !u0_owed {
+            if let Some((b, pc)) = committed_valid_after(work, first) {
                 let d = self.accept(first, b, window, pc, scene);
                 return Self::owing(d, first == u0, owed);
             }

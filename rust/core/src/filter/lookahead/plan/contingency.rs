@@ -100,6 +100,15 @@ pub fn contingency_bound(
     (cap, kept)
 }
 
+/// Whether first action `u` keeps the contingency owed to every leader of the scene (true when
+/// there is none): one check per leader, where [`contingency_bound`] bisects.
+pub fn contingency_holds(chk: &Check, scene: &Scene<'_>, u: f64, steps: usize) -> bool {
+    scene
+        .leaders
+        .iter()
+        .all(|(m, low)| contingency_ok(chk, scene, *m, low, u, steps))
+}
+
 /// How much the contingency's required distance shrinks per second ahead (m/s).
 const CONTINGENCY_CREDIT: f64 = 1.0;
 

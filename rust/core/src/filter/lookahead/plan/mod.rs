@@ -29,7 +29,7 @@ mod ego;
 mod spans;
 
 pub use constant::tail_min_distance;
-pub use contingency::contingency_bound;
+pub use contingency::{contingency_bound, contingency_holds};
 pub use spans::tail_min_span_distance;
 
 use super::prediction::{Scene, Span, Track};
