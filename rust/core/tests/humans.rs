@@ -37,6 +37,19 @@ fn the_reported_idm_start_is_survived() {
     assert!(!c_backup && d_backup > 8.0, "backup {d_backup}");
 }
 
+/// A ramp vehicle that joins ahead of the ego brakes at 8 m/s² (its IDM b_max, behind a
+/// main-lane vehicle braking at 7.1 m/s²) to a stop just past the merge point (`braking`'s seed
+/// 44753, ū = 0). Braking from 20 m/s at U_min = -5 m/s², the ego stops
+/// 4 s later. When the contingency's credit (1 m per second ahead) was uncapped, its required
+/// distance fell below a vehicle length by then, and the ego ran into the stopped vehicle at
+/// 1.6 m/s. Capped at 3 m, it stays clear.
+#[test]
+fn a_lead_that_brakes_to_a_stop_is_not_hit() {
+    let braking = Scenario::named("braking").unwrap();
+    let (d, collided) = episode(braking, FilterMode::Backup, 44753, 0.0);
+    assert!(!collided && d > 5.0, "backup came to {d} m");
+}
+
 const BRAKING_LEAD: &str = r#"
     steps = 300
     [filter]

@@ -66,8 +66,7 @@ fn contingency_ok(
 /// empty (braking harder now only keeps the ego farther behind), so bisection finds its upper
 /// end. A leader whose contingency no action keeps (the ego is too close behind it, or it cut
 /// in too close) bounds the action to `lo`: braking as hard as possible is the response it is
-/// owed, until the gap is safe again. (Falling back only to its speed instead was measured: more
-/// collisions with it, no fewer with anyone else; docs/experiments.md.)
+/// owed, until the gap is safe again.
 pub fn contingency_bound(
     chk: &Check,
     scene: &Scene<'_>,
