@@ -318,10 +318,11 @@ impl Lookahead {
         //    with no way out): from this state, the plan that comes closest to valid. A committed
         //    plan that is nearly valid (it keeps R_safe and the noise part of the margin, and
         //    lost only the constant part c₀, as noise does by millimetres) is kept: following
-        //    it is what recovers when the humans keep to the bounds. Otherwise the committed plan is tried first, over the steps left of its window (so that it
-        //    wins ties and keeps ageing while it is followed), then each maneuver after its own
-        //    first action and after u0. The choice is made afresh at every step; the chosen
-        //    plan is committed, to be checked first at the next one.
+        //    it is what recovers when the humans keep to the bounds. Otherwise the committed
+        //    plan is tried first, over the steps left of its window (so that it wins ties and
+        //    keeps ageing while it is followed), then each maneuver after its own first action
+        //    and after u0. The choice is made afresh at every step; the chosen plan is
+        //    committed, to be checked first at the next one.
         if let Some((b, w)) = live {
             let target = b.target(&lim, scene);
             let u = lim.toward(scene.v, target).min(cap);
