@@ -9,14 +9,19 @@ use crate::filter::lookahead::prediction::Bang;
 /// and braking as hard as the bounds allow from the next step on, the ego stays clear of that
 /// profile (braking at its a_lo until it stops) over the window. Whatever plan the ego follows,
 /// it re-plans every step; while this holds, braking is always a way to stay behind it.
-fn contingency_ok(
+///
+/// Returns the first step found to break it (None: kept). `hint`, a step that broke it for a
+/// nearby action, is checked first: a bisection's calls break it at about the same step, and a
+/// break anywhere decides the answer, so the hint saves the scan up to it without changing it.
+fn contingency_broken(
     chk: &Check,
     scene: &Scene<'_>,
     m: usize,
     low: &Bang,
     u: f64,
     steps: usize,
-) -> bool {
+    hint: Option<usize>,
+) -> Option<usize> {
     let lim = &chk.limits;
     let dt = lim.dt;
     let v1 = lim.next_speed(scene.v, u);
@@ -31,6 +36,20 @@ fn contingency_ok(
     // Once both stand still the distance no longer changes.
     let ego_stop = ego.map_or(steps, |p| p.k_hold);
     let k_end = steps.min(ego_stop.max(low.stop_step().unwrap_or(steps)).max(1));
+    let clearance2 = |k: usize, se: f64| {
+        let q = low.s(k);
+        let d2 = t.route.distance2_to_span(scene.ego.at(se), q, q);
+        let kf = k as f64;
+        let need = chk.r_safe + chk.margin + t.spread * kf.sqrt() + t.drift * kf
+            - (CONTINGENCY_CREDIT * kf * dt).min(CONTINGENCY_CREDIT_MAX);
+        (d2, need)
+    };
+    let broken = |(d2, need): (f64, f64)| d2 < need * need && need > 0.0;
+    if let (Some(k), Some(p)) = (hint, &ego) {
+        if (1..=k_end).contains(&k) && broken(clearance2(k, p.s(k))) {
+            return Some(k);
+        }
+    }
     let (mut v, mut s, mut a, mut k_stepped) = (scene.v, 0.0, u, 0usize);
     let mut k = 1;
     while k <= k_end {
@@ -46,18 +65,14 @@ fn contingency_ok(
                 s
             }
         };
-        let q = low.s(k);
-        let d2 = t.route.distance2_to_span(scene.ego.at(se), q, q);
-        let kf = k as f64;
-        let need = chk.r_safe + chk.margin + t.spread * kf.sqrt() + t.drift * kf
-            - (CONTINGENCY_CREDIT * kf * dt).min(CONTINGENCY_CREDIT_MAX);
-        if d2 < need * need && need > 0.0 {
-            return false;
+        let (d2, need) = clearance2(k, se);
+        if broken((d2, need)) {
+            return Some(k);
         }
         let skip = ((d2.sqrt() - need) / lip) as usize;
         k += skip.max(1);
     }
-    true
+    None
 }
 
 /// The largest first action in [`lo`, `hi`] (the bounds at the ego's speed) that keeps the
@@ -76,7 +91,12 @@ pub fn contingency_bound(
 ) -> (f64, bool) {
     let (mut cap, mut kept) = (hi, true);
     for (m, low) in scene.leaders {
-        let ok = |u: f64| contingency_ok(chk, scene, *m, low, u, steps);
+        let mut hint = None;
+        let mut ok = |u: f64| {
+            let broken = contingency_broken(chk, scene, *m, low, u, steps, hint);
+            hint = broken.or(hint);
+            broken.is_none()
+        };
         if cap > lo && ok(cap) {
             continue;
         }
@@ -105,7 +125,7 @@ pub fn contingency_holds(chk: &Check, scene: &Scene<'_>, u: f64, steps: usize) -
     scene
         .leaders
         .iter()
-        .all(|(m, low)| contingency_ok(chk, scene, *m, low, u, steps))
+        .all(|(m, low)| contingency_broken(chk, scene, *m, low, u, steps, None).is_none())
 }
 
 /// How much the contingency's required distance shrinks per second ahead (m/s).
