@@ -671,6 +671,15 @@ proptest! {
             let worst = clearance(cap, &mut acc);
             prop_assert!(worst >= -1e-9, "{worst} m too close behind a leader braking (rollout {j})");
         }
+        // The one-check test the decision runs first agrees with the bound: every action up to
+        // it keeps the contingency, and none beyond it (past the bisection's tolerance) does.
+        for j in 0..=10 {
+            let u = lo + (cap - lo) * j as f64 / 10.0;
+            prop_assert!(contingency_holds(&c, &sc, u, n), "{u} <= cap {cap} breaks it");
+        }
+        if cap < hi - 2e-3 {
+            prop_assert!(!contingency_holds(&c, &sc, cap + 2e-3, n), "cap {cap} is not the largest");
+        }
         // The bound is the largest such action: a little more, and the hardest braking gets the
         // ego too close.
         if cap < hi - 0.01 {

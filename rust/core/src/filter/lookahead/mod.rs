@@ -16,8 +16,8 @@ pub mod prediction;
 
 pub use decision::{backup_exists, with_buffers, Decision, Lookahead, Maneuver, Work};
 pub use plan::{
-    check_plan, contingency_bound, score_plan, tail_min_distance, tail_min_span_distance, Check,
-    Limits, PlanCheck, Score, Scratch, Window,
+    check_plan, contingency_bound, contingency_holds, score_plan, tail_min_distance,
+    tail_min_span_distance, Check, Limits, PlanCheck, Score, Scratch, Window,
 };
 pub use prediction::{
     role, spread, AccBounds, Bang, Ids, Prediction, Response, Role, Scene, Span, Track,
