@@ -254,6 +254,27 @@ impl Lookahead {
         }
     }
 
+    /// Applies `u`, a first action other than the first stage's, and commits backup `b` with
+    /// `window`; `valid`: the plan is valid.
+    fn apply(
+        &mut self,
+        u: f64,
+        b: Maneuver,
+        window: Window,
+        valid: bool,
+        min_distance: f64,
+        scene: &Scene<'_>,
+    ) -> Decision {
+        self.commit(b, window, scene);
+        Decision {
+            u,
+            backup: Some(b),
+            accepted: false,
+            valid,
+            min_distance,
+        }
+    }
+
     /// The rest of [`Self::decide`]: `u0` the first stage's action within `cap` (what the
     /// vehicles ahead are owed, [`contingency_bound`]), every first action tried at most `cap`.
     #[allow(clippy::too_many_arguments)] // the decision's inputs, all of them used
@@ -305,14 +326,7 @@ impl Lookahead {
             }
         }
         if let Some((u, b, w, pc)) = best {
-            self.commit(b, w, scene);
-            return Decision {
-                u,
-                backup: Some(b),
-                accepted: false,
-                valid: true,
-                min_distance: pc.min_distance,
-            };
+            return self.apply(u, b, w, true, pc.min_distance, scene);
         }
         // 3. No plan is valid (a human beyond the bounds, noise beyond the margin, or a start
         //    with no way out): from this state, the plan that comes closest to valid. A committed
@@ -323,31 +337,21 @@ impl Lookahead {
         //    keeps ageing while it is followed), then each maneuver after its own first action
         //    and after u0. The choice is made afresh at every step; the chosen plan is
         //    committed, to be checked first at the next one.
+        // The committed plan's score seeds the choice: it is the first candidate.
+        let mut chosen: Option<(Score, f64, Maneuver, Window, f64)> = None;
         if let Some((b, w)) = live {
             let target = b.target(&lim, scene);
             let u = lim.toward(scene.v, target).min(cap);
             if let Some((score, dist)) = score_plan(chk, scene, u, target, w, scratch, None) {
                 if score.clearance >= -chk.margin {
-                    self.commit(b, w, scene);
-                    return Decision {
-                        u,
-                        backup: Some(b),
-                        accepted: false,
-                        valid: false,
-                        min_distance: dist,
-                    };
+                    return self.apply(u, b, w, false, dist, scene);
                 }
+                chosen = Some((score, u, b, w, dist));
             }
         }
-        let candidates = live
+        let candidates = order
             .iter()
-            .map(|&(b, w)| (b.target(&lim, scene), b, w, None))
-            .chain(
-                order
-                    .iter()
-                    .flat_map(|&(t, b)| [(t, b, window, None), (t, b, window, Some(u0))]),
-            );
-        let mut chosen: Option<(Score, f64, Maneuver, Window, f64)> = None;
+            .flat_map(|&(t, b)| [(t, b, window, None), (t, b, window, Some(u0))]);
         for (target, b, w, first) in candidates {
             let u = first
                 .unwrap_or_else(|| lim.toward(scene.v, target))
@@ -358,16 +362,7 @@ impl Lookahead {
             }
         }
         match chosen {
-            Some((_, u, b, w, dist)) => {
-                self.commit(b, w, scene);
-                Decision {
-                    u,
-                    backup: Some(b),
-                    accepted: false,
-                    valid: false,
-                    min_distance: dist,
-                }
-            }
+            Some((_, u, b, w, dist)) => self.apply(u, b, w, false, dist, scene),
             None => {
                 self.commit = None;
                 Decision {

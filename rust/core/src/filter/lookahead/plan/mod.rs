@@ -130,10 +130,23 @@ pub fn check_plan(
     window: Window,
     scratch: &mut Scratch,
 ) -> PlanCheck {
+    check_scene(chk, scene, u, target, window, scratch, Until::Violation).0
+}
+
+/// The check of the scene's kind: every other vehicle at constant speed, or spans.
+fn check_scene(
+    chk: &Check,
+    scene: &Scene<'_>,
+    u: f64,
+    target: f64,
+    window: Window,
+    scratch: &mut Scratch,
+    until: Until<'_>,
+) -> (PlanCheck, Score) {
     if scene.constant {
-        check_constant(chk, scene, u, target, window, scratch, Until::Violation).0
+        check_constant(chk, scene, u, target, window, scratch, until)
     } else {
-        check_spans(chk, scene, u, target, window, scratch, Until::Violation).0
+        check_spans(chk, scene, u, target, window, scratch, until)
     }
 }
 
@@ -186,12 +199,7 @@ pub fn score_plan(
     scratch: &mut Scratch,
     rival: Option<&Score>,
 ) -> Option<(Score, f64)> {
-    let until = Until::End(rival);
-    let (pc, score) = if scene.constant {
-        check_constant(chk, scene, u, target, window, scratch, until)
-    } else {
-        check_spans(chk, scene, u, target, window, scratch, until)
-    };
+    let (pc, score) = check_scene(chk, scene, u, target, window, scratch, Until::End(rival));
     rival
         .is_none_or(|r| score.better_than(r))
         .then_some((score, pc.min_distance))
