@@ -21,7 +21,7 @@ if not __package__:  # run as a file: import `training` from the repository root
 
 from safemerge._preflight import MissingExtra, refuse_overwrite, require_extra
 from safemerge.cli import HelpFormatter
-from training.lookahead_study import format_rows
+from training.lookahead_study import print_last_row
 from training.safety_study import HUMANS, STUDY_SEED, comma_list, study_cell
 from training.train import positive_int
 
@@ -77,8 +77,7 @@ def main(argv=None) -> int:
     for human in args.humans:
         for b in BRAKING:
             rows.append(study_cell(human, "gap", "backup", args.episodes, args.seed, args.chunk, (-b if b else 0.0, 0.0)))
-            table = format_rows(rows).splitlines()
-            print("\n".join(table if len(rows) == 1 else table[-1:]), flush=True)
+            print_last_row(rows)
     (out / "envelope.json").write_text(json.dumps({"args": vars(args), "rows": rows}, indent=2))
     plot(rows, out / "envelope.png")
     print(f"\nresults in {out}")

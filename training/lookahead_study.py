@@ -89,6 +89,12 @@ def format_rows(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def print_last_row(rows: list[dict]) -> None:
+    """Prints the table's newest row as it is measured (the header with the first)."""
+    table = format_rows(rows).splitlines()
+    print("\n".join(table if len(rows) == 1 else table[-1:]), flush=True)
+
+
 def squeeze_table(seeds: list[int], policy: str) -> list[dict]:
     """What every filter mode does on starts that collide under adaptive."""
     rows = []

@@ -34,7 +34,7 @@ if not __package__:  # run as a file: import `training` from the repository root
 from safemerge._preflight import refuse_overwrite
 from safemerge.cli import HelpFormatter
 from training.evaluate import EGO_RESPONSIBLE, run_episodes
-from training.lookahead_study import format_rows
+from training.lookahead_study import print_last_row
 from training.policies import make_policy
 from training.train import positive_int
 
@@ -138,8 +138,7 @@ def main(argv=None) -> int:
         for policy in args.policies:
             for mode in args.modes:
                 rows.append(study_cell(human, policy, mode, args.episodes, args.seed, args.chunk, args.others_acc_bounds))
-                table = format_rows(rows).splitlines()
-                print("\n".join(table if len(rows) == 1 else table[-1:]), flush=True)
+                print_last_row(rows)
                 (out / "safety.json").write_text(json.dumps({"args": vars(args), "rows": rows}, indent=2))
     with open(out / "safety.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
