@@ -97,7 +97,7 @@ def test_bad_step_input_leaves_state():
     np.testing.assert_array_equal(sim.reset(seed=0)["positions"], before)
 
 
-DECISIONS = ("u_nominal", "u", "alpha", "alpha_min", "active", "feasible", "alpha_dt_exceeds", "backup", "backup_accepted", "backup_min_distance")
+DECISIONS = ("u_nominal", "u", "alpha", "alpha_min", "active", "feasible", "alpha_dt_exceeds", "backup", "backup_accepted", "backup_min_distance", "cost_nominal")
 
 
 @pytest.mark.parametrize("mode", sm._core.FILTER_MODES)

@@ -1,18 +1,23 @@
-"""The project's main job (2 CPU cores, a few minutes): train PPO behind the adaptive filter and,
-as the contrast, without a filter; evaluate both and the baselines under every filter mode.
+"""The project's main job (2 CPU cores, a few minutes): train PPO behind the adaptive filter, PPO
+without a filter as the contrast, and PPO-Lagrangian without a filter (the constrained-RL
+baseline, cost limit COST_LIMIT of training/train.py); evaluate all three and the baselines
+under every filter mode.
 
     python -m training.main_job            # runs/main
     python -m training.main_job --quick    # smoke version: 4096 timesteps, 20 episodes, runs/main-quick
 
-Writes OUT/ppo_adaptive/, OUT/ppo_none/ (model.zip, config.json, tb/), OUT/eval/ (eval.csv,
-eval.json, bars.png, example.png) and OUT/summary.json (timings and paths). Refuses to start
-when any of these files exists from an earlier run, unless --force.
+Writes OUT/ppo_adaptive/, OUT/ppo_none/, OUT/ppo_lag_none/ (model.zip, config.json, tb/),
+OUT/eval/ (eval.csv, eval.json, bars.png, example.png), OUT/curves.png (return and episode cost
+against steps, a line per training run) and OUT/summary.json (timings, paths, each run's final
+episode cost, package versions and the CPU). Refuses to start when any of these files exists
+from an earlier run, unless --force.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import platform
 import sys
 import time
 from pathlib import Path
@@ -24,9 +29,42 @@ from safemerge._preflight import PREFLIGHT_ERRORS, refuse_overwrite
 from safemerge.cli import HelpFormatter
 from training.evaluate import EVAL_SEED, evaluate, format_table, output_files
 from training.policies import BASELINES
-from training.train import THREADS, format_timings, positive_int, run_files, train
+from training.train import COST_LIMIT, THREADS, format_timings, positive_int, run_files, train, versions
 
-FILTERS = ("adaptive", "none")
+# The training runs: (algorithm, filter), each into OUT/<algorithm>_<filter>.
+RUNS = (("ppo", "adaptive"), ("ppo", "none"), ("ppo_lag", "none"))
+
+
+def cpu_model() -> str:
+    """The CPU's model name (/proc/cpuinfo on Linux, else what the platform reports)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def plot_curves(configs: dict[str, dict], path: Path, cost_limit: float) -> None:
+    """Return and episode cost against training steps, a line per run (its config.json curve)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax_r, ax_c) = plt.subplots(1, 2, figsize=(10, 3.6), layout="constrained")
+    for name, cfg in configs.items():
+        rows = [r for r in cfg["curve"] if r["episodes"]]
+        steps = [r["timesteps"] for r in rows]
+        ax_r.plot(steps, [r["ep_return"] for r in rows], label=name, lw=1)
+        ax_c.plot(steps, [r["ep_cost"] for r in rows], label=name, lw=1)
+    ax_c.axhline(cost_limit, color="k", ls="--", lw=0.8, label=f"cost limit {cost_limit:g}")
+    ax_r.set(xlabel="training steps", ylabel="episode return", title="return (episodes ended per rollout)")
+    ax_c.set(xlabel="training steps", ylabel="episode cost (steps below R_safe)", title="cost (as trained: behind its filter)")
+    ax_c.legend(fontsize=8)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def run(
@@ -36,20 +74,26 @@ def run(
     """Train, evaluate, write everything under `out`; returns the summary (also in summary.json).
     Raises FileExistsError before any work if `out` holds an earlier run's files, unless `force`."""
     out = Path(out)
-    refuse_overwrite([out / "summary.json", *output_files(out / "eval")] + [p for f in FILTERS for p in run_files(out / f"ppo_{f}")], force)
+    folders = {f"{algo}_{f}": out / f"{algo}_{f}" for algo, f in RUNS}
+    refuse_overwrite([out / "summary.json", out / "curves.png", *output_files(out / "eval")] + [p for d in folders.values() for p in run_files(d)], force)
     t0 = time.perf_counter()
     runs = {
-        f: train("ppo", f, timesteps=timesteps, seed=seed, out=out / f"ppo_{f}", progress_bar=progress_bar, threads=threads, force=force)
-        for f in FILTERS
+        name: train(algo, f, timesteps=timesteps, seed=seed, out=folders[name], progress_bar=progress_bar, threads=threads, force=force)
+        for (algo, f), name in zip(RUNS, folders)
     }
     t_train = time.perf_counter() - t0
+    plot_curves({name: json.loads(Path(r["config"]).read_text()) for name, r in runs.items()}, out / "curves.png", COST_LIMIT)
     models = [r["model"] for r in runs.values()]
     # Held-out starts: the evaluation seeds begin where no training env's first start lies.
-    rows = evaluate(BASELINES, models, episodes=episodes, seed=seed + EVAL_SEED, out=out / "eval", example=runs["adaptive"]["model"], force=force)
+    rows = evaluate(BASELINES, models, episodes=episodes, seed=seed + EVAL_SEED, out=out / "eval", example=runs["ppo_adaptive"]["model"], force=force)
     summary = {
         "timesteps": timesteps,
         "episodes": episodes,
         "seed": seed,
+        "threads": threads,
+        "cost_limit": COST_LIMIT,
+        "versions": versions(),
+        "cpu": cpu_model(),
         "train": runs,
         "train_s": t_train,
         "eval_s": time.perf_counter() - t0 - t_train,
@@ -59,7 +103,8 @@ def run(
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     print(format_table(rows))
     for name, r in runs.items():
-        print(f"\ntraining ppo_{name}: {format_timings(r)}")
+        print(f"\ntraining {name}: {format_timings(r)}; final episode cost {r['final_ep_cost']:.2f}")
+    print(f"\ncost limit of ppo_lag: {COST_LIMIT:g}; versions {summary['versions']}; CPU {summary['cpu']}")
     print(f"\ntotal {summary['total_s']:.1f} s: training {t_train:.1f} s, evaluation {summary['eval_s']:.1f} s; results in {out}")
     return summary
 

@@ -1,8 +1,14 @@
 """Train SB3 PPO or SAC on the Rust-batched SafeMerge VecEnv; the safety filter is part of the env.
 
     python -m training.train --algo ppo --filter adaptive --timesteps 100000 --out runs/ppo_adaptive
+    python -m training.train --algo ppo_lag --cost-limit 1 --filter none --out runs/ppo_lag
 
-Writes OUT/model.zip, OUT/config.json (flags, env kwargs, filter config, versions, timings) and
+`ppo_lag` is PPO-Lagrangian (training/ppo_lag.py): PPO under the constraint mean episode cost
+<= --cost-limit, trained on `info["cost"]`, usually without the filter (the constrained-RL
+baseline a safety filter is compared with).
+
+Writes OUT/model.zip, OUT/config.json (flags, env kwargs, filter config, versions, timings, the
+training curve: per rollout the mean return and cost of the episodes that ended in it) and
 TensorBoard logs in OUT/tb (when tensorboard is installed); refuses to start when OUT holds an
 earlier run's model.zip or config.json, unless --force. The wall time of `model.learn` is
 split into env stepping (time inside the VecEnv's reset/step) and learning (everything else:
@@ -34,7 +40,17 @@ from safemerge import _core
 from safemerge._preflight import PREFLIGHT_ERRORS, refuse_overwrite
 from safemerge.cli import HelpFormatter
 
-ALGOS = {"ppo": PPO, "sac": SAC}
+if not __package__:  # run as a file (python training/train.py): import `training` from the repository root
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from training.ppo_lag import PPOLagrangian
+
+ALGOS = {"ppo": PPO, "ppo_lag": PPOLagrangian, "sac": SAC}
+# PPO-Lagrangian's default limit on the mean episode cost (steps below R_safe per episode). PPO
+# without the filter spends about ... (runs/main/ppo_none/config.json, "curve"): the limit binds.
+COST_LIMIT = 1.0
+# The constraint is judged on the episodes of the last rollouts of a run.
+FINAL_ROLLOUTS = 10
 # torch CPU threads. One is the fastest for this small MLP, and by far once anything else runs:
 # PPO at 2,100-4,400 steps/s with 1 thread, 130-210 with 2, on 2 cores that other jobs shared
 # (README, "Training and evaluation").
@@ -44,6 +60,7 @@ HYPERPARAMS = {
     "ppo": {"n_steps": 128, "batch_size": 512, "n_epochs": 10, "learning_rate": 3e-4, "gamma": 0.99, "ent_coef": 0.0},
     # The rewards are about 0.1 per step: an entropy weight starting at SB3's 1.0 drowns them for
     # the first tens of thousands of steps (measured: near-random after 20k); start at 0.05.
+    "ppo_lag": {"n_steps": 128, "batch_size": 512, "n_epochs": 10, "learning_rate": 3e-4, "gamma": 0.99, "ent_coef": 0.0},
     "sac": {"batch_size": 256, "learning_starts": 1000, "buffer_size": 100_000, "train_freq": 1, "gradient_steps": 1, "ent_coef": "auto_0.05"},
 }
 
@@ -74,23 +91,57 @@ class TimingVecEnv(VecEnvWrapper):
 
 
 class SafetyLogger(BaseCallback):
-    """Logs the collision, success and R_safe-violation rates of the episodes ended between two log dumps."""
+    """Logs the collision, success and R_safe-violation rates of the episodes ended between two
+    log dumps, and keeps the training curve: per rollout, the mean return, cost (`info["cost"]`
+    summed) and length of the episodes that ended in it (and PPO-Lagrangian's λ)."""
+
+    def __init__(self):
+        super().__init__()
+        self.curve: list[dict] = []
 
     def _on_training_start(self) -> None:
         self._violating = np.zeros(self.training_env.num_envs, dtype=bool)
+        self._cost = np.zeros(self.training_env.num_envs)
+
+    def _on_rollout_start(self) -> None:
+        self._ended: list[tuple[float, float, int]] = []
 
     def _on_step(self) -> bool:
         for i, info in enumerate(self.locals["infos"]):
             self._violating[i] |= info["cost"] > 0.0
+            self._cost[i] += info["cost"]
             if "terminal_observation" in info:
                 self.logger.record_mean("safety/collision_rate", float(info["collision"]))
                 self.logger.record_mean("safety/success_rate", float(info["success"]))
                 self.logger.record_mean("safety/violation_rate", float(self._violating[i]))
+                self.logger.record_mean("safety/ep_cost", float(self._cost[i]))
+                ep = info.get("episode", {})  # VecMonitor's
+                self._ended.append((float(ep.get("r", np.nan)), float(self._cost[i]), int(ep.get("l", 0))))
                 self._violating[i] = False
+                self._cost[i] = 0.0
         return True
 
+    def _on_rollout_end(self) -> None:
+        row = {"timesteps": int(self.num_timesteps), "episodes": len(self._ended)}
+        if self._ended:
+            r, c, n = np.array(self._ended).T
+            row.update(ep_return=float(r.mean()), ep_cost=float(c.mean()), ep_len=float(n.mean()))
+        lagrange = getattr(self.model, "lagrange", None)
+        if lagrange is not None:
+            row["lambda"] = lagrange.value
+        self.curve.append(row)
 
-def _versions() -> dict:
+
+def final_ep_cost(curve: list[dict], rollouts: int = FINAL_ROLLOUTS) -> Optional[float]:
+    """The mean episode cost over the episodes of the last `rollouts` rollouts of a curve."""
+    rows = [r for r in curve[-rollouts:] if r["episodes"]]
+    if not rows:
+        return None
+    return sum(r["ep_cost"] * r["episodes"] for r in rows) / sum(r["episodes"] for r in rows)
+
+
+def versions() -> dict:
+    """The versions of the packages that decide a training run."""
     return {
         "safemerge": sm.__version__,
         "stable_baselines3": importlib.metadata.version("stable-baselines3"),
@@ -131,11 +182,20 @@ def train(
     threads: int = THREADS,
     verbose: int = 0,
     force: bool = False,
+    cost_limit: Optional[float] = None,
 ) -> dict:
     """Train one model; returns its paths and the wall-time split (also stored in config.json).
-    Raises FileExistsError before any work if `out` holds an earlier run, unless `force`."""
+    `cost_limit`: PPO-Lagrangian's limit on the mean episode cost (default COST_LIMIT; only
+    with algo "ppo_lag"). Raises FileExistsError before any work if `out` holds an earlier run,
+    unless `force`."""
     if algo not in ALGOS:
         raise ValueError(f"invalid algo {algo!r} (expected one of {sorted(ALGOS)})")
+    if algo == "ppo_lag":
+        cost_limit = COST_LIMIT if cost_limit is None else float(cost_limit)
+        if not (np.isfinite(cost_limit) and cost_limit >= 0):
+            raise ValueError(f"invalid cost_limit {cost_limit!r} (expected a finite number >= 0)")
+    elif cost_limit is not None:
+        raise ValueError(f"cost_limit {cost_limit!r} applies to algo 'ppo_lag' only, not {algo!r}")
     out = Path(out)
     refuse_overwrite(run_files(out), force)
     out.mkdir(parents=True, exist_ok=True)
@@ -157,13 +217,16 @@ def train(
     if algo == "ppo":
         # A minibatch no larger than one rollout (n_steps x n_envs), or SB3 truncates it with a warning.
         hyper["batch_size"] = min(hyper["batch_size"], hyper["n_steps"] * n_envs)
+    if algo == "ppo_lag":
+        hyper["cost_limit"] = cost_limit
     model = ALGOS[algo]("MlpPolicy", venv, seed=seed, device="cpu", tensorboard_log=tb, verbose=verbose, **hyper)
     if tb is None:
         # Without TensorBoard, SB3 would create an empty log folder in the system temp dir per run.
         model.set_logger(Logger(folder=None, output_formats=[HumanOutputFormat(sys.stdout)] if verbose else []))
     t0 = time.perf_counter()
     # Asked for the steps SB3 will take, so that the progress bar ends at its total.
-    model.learn(total_timesteps=steps_to_run(model, timesteps), callback=SafetyLogger(), progress_bar=progress_bar, tb_log_name=algo)
+    logger = SafetyLogger()
+    model.learn(total_timesteps=steps_to_run(model, timesteps), callback=logger, progress_bar=progress_bar, tb_log_name=algo)
     wall = time.perf_counter() - t0
     model_path = out / "model.zip"
     model.save(model_path)
@@ -184,12 +247,18 @@ def train(
         "env_kwargs": env_kwargs,
         "filter_config": filter_config,
         "hyperparams": hyper,
-        "versions": _versions(),
+        "versions": versions(),
         "timings": timings,
+        # The mean episode cost over the last FINAL_ROLLOUTS rollouts, and the training curve.
+        "final_ep_cost": final_ep_cost(logger.curve),
+        "curve": logger.curve,
     }
+    if algo == "ppo_lag":
+        config["cost_limit"] = cost_limit
+        config["final_lambda"] = model.lagrange.value
     config_path = out / "config.json"
     config_path.write_text(json.dumps(config, indent=2))
-    return {"model": str(model_path), "config": str(config_path), "tb": tb, "name": config["name"], **timings}
+    return {"model": str(model_path), "config": str(config_path), "tb": tb, "name": config["name"], "final_ep_cost": config["final_ep_cost"], **timings}
 
 
 def positive_int(text: str) -> int:
@@ -210,7 +279,8 @@ def format_timings(t: dict) -> str:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
-    p.add_argument("--algo", default="ppo", choices=sorted(ALGOS), help="SB3 algorithm")
+    p.add_argument("--algo", default="ppo", choices=sorted(ALGOS), help="SB3 algorithm (ppo_lag: PPO-Lagrangian, training/ppo_lag.py)")
+    p.add_argument("--cost-limit", type=float, default=None, help=f"ppo_lag only: the limit on the mean episode cost (default: {COST_LIMIT:g})")
     p.add_argument("--filter", default="adaptive", choices=_core.FILTER_MODES, help="the env's filter mode")
     p.add_argument("--alpha", type=float, default=None, help="nominal alpha_bar (default: the scenario's)")
     p.add_argument("--action", default="accel", choices=_core.ACTION_MODES, help="accel: the agent sets u_bar; accel_alpha: u_bar and alpha_bar")
@@ -223,10 +293,13 @@ def main(argv=None) -> int:
     p.add_argument("--out", default="runs/train", help="run folder: model.zip, config.json, tb/")
     p.add_argument("--force", action="store_true", help="overwrite an earlier run in --out")
     args = p.parse_args(argv)
+    if args.cost_limit is not None and args.algo != "ppo_lag":
+        p.error(f"--cost-limit applies to --algo ppo_lag only, not {args.algo!r}")
     try:
         result = train(
             args.algo, args.filter, args.alpha, args.action, args.timesteps, args.n_envs, args.seed, args.out,
             progress_bar=not args.no_progress, threads=args.threads, verbose=args.verbose, force=args.force,
+            cost_limit=args.cost_limit,
         )
     except PREFLIGHT_ERRORS as e:
         p.exit(2, f"{p.prog}: error: {e}\n")

@@ -51,7 +51,9 @@ class FilterResult:
     `backup` (mode "backup": the committed backup maneuver, 0 none, 1 stop, 2 fastest, 3 + m
     follow vehicle m), `backup_accepted` (the adaptive action was applied unchanged) and
     `backup_min_distance` (the smallest predicted distance along the applied plan; +inf in
-    other modes)."""
+    other modes); and `cost_nominal` (1.0 when ū itself, clipped to the bounds, would break
+    the filter's condition at `alpha` or come within r_safe under the mean one-step
+    prediction, else 0.0)."""
 
     u: Union[float, npt.NDArray[np.float64]]
     alpha: float
@@ -156,7 +158,7 @@ class Simulator:
         violation, ego_s, ego_v (T + 1,); positions and velocities (T + 1, 1 + M, 2); others_s,
         others_v, distances and h (T + 1, M). The decisions have T rows, row k the decision taken
         in state k that led to state k + 1: u_nominal, u, alpha, alpha_min, active, feasible,
-        alpha_dt_exceeds, backup, backup_accepted, backup_min_distance (T,). No placeholder
+        alpha_dt_exceeds, backup, backup_accepted, backup_min_distance, cost_nominal (T,). No placeholder
         rows: no column holds NaN for want of a decision."""
         ...
     def distances(self) -> npt.NDArray[np.float64]: ...

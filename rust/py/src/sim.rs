@@ -144,8 +144,8 @@ impl PySimulator {
     /// (T + 1, 1 + M, 2); others_s, others_v, distances, h (T + 1, M)). The decisions have T
     /// rows, row k the decision taken in state k that led to state k + 1 (u_nominal, u, alpha,
     /// alpha_min, active, feasible, alpha_dt_exceeds, backup, backup_accepted,
-    /// backup_min_distance). No column holds a placeholder: `traj["u"].mean()` is the mean
-    /// applied acceleration.
+    /// backup_min_distance, cost_nominal). No column holds a placeholder: `traj["u"].mean()` is
+    /// the mean applied acceleration.
     #[pyo3(signature = (policy=None, steps=None, alpha_nominal=None, stop_at_end=false, stop_at_collision=false), text_signature = "($self, policy=None, steps=None, alpha_nominal=None, stop_at_end=False, stop_at_collision=False)")]
     fn rollout<'py>(
         &mut self,

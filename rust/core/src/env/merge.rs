@@ -269,6 +269,7 @@ mod tests {
                 "backup",
                 "backup_accepted",
                 "backup_min_distance",
+                "cost_nominal",
                 "min_distance",
                 "cost",
                 "collision",

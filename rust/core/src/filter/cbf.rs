@@ -92,3 +92,32 @@ pub fn pair_term(e: &Agent, dir: &Vec2, m: &Agent, dt: f64, r_safe: f64, kz: f64
         dist: d2.sqrt(),
     }
 }
+
+/// The cost of an acceleration before the filter (`cost_nominal`): 1.0 when the ego's
+/// acceleration `acc` (world frame; ū clipped to the bounds), applied for one step, breaks the
+/// filter's condition at `alpha` against some vehicle (its chance constraint
+/// −2Δt·Δxᵀacc ≤ α·h − T of `terms` fails, or the ego is within R_safe of it already, h ≤ 0),
+/// or the mean one-step prediction (the others with their known accelerations) puts the ego
+/// within `r_safe` of it; else 0.0. `terms[i]` belongs to `others[i]`.
+pub fn nominal_cost(
+    ego: &Agent,
+    others: &[Agent],
+    terms: &[PairTerm],
+    acc: Vec2,
+    alpha: f64,
+    dt: f64,
+    r_safe: f64,
+) -> f64 {
+    let e_vel = ego.vel + acc * dt;
+    let e_pos = ego.pos + e_vel * dt;
+    let breaks = others.iter().zip(terms).any(|(m, t)| {
+        let dx = ego.pos - m.pos;
+        let m_pos = m.pos + (m.vel + m.acc * dt) * dt;
+        t.h <= 0.0 || -2.0 * dt * dx.dot(&acc) > t.b(alpha) || (e_pos - m_pos).norm() < r_safe
+    });
+    if breaks {
+        1.0
+    } else {
+        0.0
+    }
+}

@@ -3,7 +3,7 @@
 //! monotone feasibility, each step checked exactly by [`qp::planar_feasible`]. Speed limits are
 //! not applied (they are defined along a lane). Not a hot path.
 
-use super::cbf::{Agent, Vec2};
+use super::cbf::{nominal_cost, Agent, Vec2};
 use super::config::{FilterMode, InfeasibleMode};
 use super::qp::{self, QpOutcome, QpProblem};
 use super::safety::{PlanarStep, SafetyFilter};
@@ -96,6 +96,7 @@ impl SafetyFilter {
             active: (u - clipped).norm() > 1e-7,
             feasible,
             alpha_dt_exceeds: alpha * dt > 1.0,
+            cost_nominal: nominal_cost(ego, others, terms, clipped, alpha, dt, self.cfg.r_safe),
             ..PlanarStep::default()
         };
         Ok(step)

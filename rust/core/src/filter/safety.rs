@@ -144,6 +144,11 @@ pub struct Step<U> {
     pub backup: i64,
     pub backup_accepted: bool,
     pub backup_min_distance: f64,
+    /// 1.0 when ū itself (clipped to the bounds), applied for the step, would break the filter's
+    /// condition at `alpha` or go within R_safe under the mean one-step prediction
+    /// ([`super::cbf::nominal_cost`]); else 0.0. The counterfactual cost of the policy's own
+    /// action, where the env's `cost` is the measured one of the applied action.
+    pub cost_nominal: f64,
 }
 
 impl<U: Default> Default for Step<U> {
@@ -158,6 +163,7 @@ impl<U: Default> Default for Step<U> {
             backup: 0,
             backup_accepted: false,
             backup_min_distance: f64::INFINITY,
+            cost_nominal: 0.0,
         }
     }
 }
@@ -192,6 +198,7 @@ impl<U> Step<U> {
             "backup_min_distance",
             self.backup_min_distance.into(),
         );
+        f("cost_nominal", "cost_nominal", self.cost_nominal.into());
     }
 }
 
@@ -352,14 +359,17 @@ impl SafetyFilter {
     pub fn filter(&mut self, inp: &FilterInput<'_>) -> FilterStep {
         let at = self.prepare(inp);
         let ctx = Self::context(&self.cfg, self.kz, &self.terms, inp, at);
-        self.rule.decide(&ctx)
+        let step = self.rule.decide(&ctx);
+        ctx.with_cost_nominal(step)
     }
 
     /// Filters ū with `rule` in place of the mode's (the same shared computation, another
     /// decision): a rule under development, before it is registered in `modes/`.
     pub fn filter_with<R: Rule>(&mut self, rule: &mut R, inp: &FilterInput<'_>) -> FilterStep {
         let at = self.prepare(inp);
-        rule.decide(&Self::context(&self.cfg, self.kz, &self.terms, inp, at))
+        let ctx = Self::context(&self.cfg, self.kz, &self.terms, inp, at);
+        let step = rule.decide(&ctx);
+        ctx.with_cost_nominal(step)
     }
 
     /// The shared computation of a call: the terms, and (α*, lo, hi).

@@ -1,7 +1,7 @@
 //! What every rule gets: the [`Context`] (what the filter computed at the state, and helpers),
 //! and the [`Rule`] trait.
 
-use crate::filter::cbf::{pair_term, Agent, PairTerm, Vec2};
+use crate::filter::cbf::{nominal_cost, pair_term, Agent, PairTerm, Vec2};
 use crate::filter::config::{FilterConfig, InfeasibleMode};
 use crate::filter::qp::{self, Interval};
 use crate::filter::route::Route;
@@ -116,6 +116,20 @@ impl Context<'_> {
             self.step(u, alpha, true)
         } else {
             self.step(self.infeasible_action(alpha), alpha, false)
+        }
+    }
+
+    /// `step` with its `cost_nominal`: that of ū clipped to the bounds, at the step's α.
+    #[inline]
+    pub fn with_cost_nominal(&self, step: FilterStep) -> FilterStep {
+        let inp = self.input;
+        let acc = inp.dir * self.clipped();
+        let (dt, r_safe) = (self.cfg.dt, self.cfg.r_safe);
+        let cost_nominal =
+            nominal_cost(inp.ego, inp.others, self.terms, acc, step.alpha, dt, r_safe);
+        FilterStep {
+            cost_nominal,
+            ..step
         }
     }
 
