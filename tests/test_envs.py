@@ -221,6 +221,30 @@ def test_bad_make_kwargs(kwargs, field):
         gym.make("SafeMerge-v0", **kwargs)
 
 
+
+@pytest.mark.parametrize(
+    "make, own",
+    [
+        (lambda **kw: gym.make("SafeMerge-v0", **kw), ("scenario", "render_mode")),
+        (lambda **kw: gym.make_vec("SafeMerge-v0", num_envs=2, vectorization_mode="vector_entry_point", **kw),
+         ("num_envs", "scenario", "render_mode", "max_episode_steps", "info_keys")),
+        (lambda **kw: pytest.importorskip("safemerge.sb3").make_vec_env(2, **kw), ("n_envs", "scenario", "render_mode", "info_keys")),
+        # A remote env checks its keywords before it connects (no server is listening there).
+        (lambda **kw: gym.make("SafeMerge-v0", server="127.0.0.1:1", connect_timeout=0.1, **kw), ("scenario", "server", "connect_timeout")),
+    ],
+    ids=["make", "make_vec", "sb3", "remote"],
+)
+def test_an_unknown_keyword_lists_every_keyword_the_env_takes(make, own):
+    with pytest.raises(ValueError) as e:
+        make(fitler="adaptive")
+    message = str(e.value)
+    assert message.startswith("unknown keyword `fitler`"), message
+    assert "did you mean `filter`?" in message
+    listed = re.findall(r"`(\w+)`", message.split("expected one of", 1)[1])
+    for k in (*own, *sm._core.FILTER_KEYWORDS, *sm._core.ENV_KEYWORDS):
+        assert k in listed, (k, message)
+
+
 def test_info_keys():
     env = gym.make("SafeMerge-v0")
     env.reset(seed=0)

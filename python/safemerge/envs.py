@@ -13,7 +13,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from . import _core
-from ._config import core_configs
+from ._config import check_keywords, core_configs
 
 _DOC = """
     ## Description
@@ -257,6 +257,7 @@ class SafeMergeEnv(gym.Env):
     def __init__(self, scenario: Union[str, dict, Any] = "random", render_mode: Optional[str] = None, **keywords: Any):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"invalid value for `render_mode`: {render_mode!r} (expected one of {self.metadata['render_modes']} or None)")
+        check_keywords(keywords, ("scenario", "render_mode"))
         f, e = core_configs(**keywords)
         # Truncation is Gymnasium's TimeLimit wrapper alone, as for CartPole.
         self._core = _core.MergeEnv(scenario, f, {**e, "time_limit": False}, 0)
@@ -339,6 +340,7 @@ class SafeMergeVectorEnv(VectorEnv):
             raise ValueError(f"invalid value for `num_envs`: {num_envs!r} (expected an int >= 1)")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"invalid value for `render_mode`: {render_mode!r} (expected 'rgb_array' or None)")
+        check_keywords(keywords, ("num_envs", "scenario", "render_mode", "max_episode_steps", "info_keys"))
         if max_episode_steps is not None:
             scenario = _with_steps(scenario, max_episode_steps)
         self._core = _core.BatchEnv(int(num_envs), scenario, *core_configs(**keywords), 0, "next_step", info_keys)

@@ -20,6 +20,7 @@ from gymnasium.error import ResetNeeded
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from ._config import check_keywords
 from .envs import SafeMergeEnv, SafeMergeVectorEnv, _add_masks, _seed_from, _vector_reset_arguments
 
 # Observation and action uids of a world (the server's `world.rs`): the first six observations,
@@ -164,6 +165,7 @@ class RemoteVectorEnv(VectorEnv):
             raise ValueError(f"invalid value for `render_mode`: {render_mode!r} (a remote env does not render)")
         if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"invalid value for `num_envs`: {num_envs!r} (expected an int >= 1)")
+        check_keywords(keywords, ("num_envs", "scenario", "render_mode", "max_episode_steps", "server", "connect_timeout"))
         self._world = _World(server, world_settings(num_envs, scenario, max_episode_steps, **keywords), connect_timeout)
         self.num_envs = int(num_envs)
         self.render_mode = None
@@ -214,6 +216,7 @@ class RemoteEnv(gym.Env):
                  connect_timeout: float = 10.0, **keywords: Any):
         if render_mode is not None:
             raise ValueError(f"invalid value for `render_mode`: {render_mode!r} (a remote env does not render)")
+        check_keywords(keywords, ("scenario", "render_mode", "server", "connect_timeout"))
         settings = {**world_settings(1, scenario, **keywords), "time_limit": False}
         self._world = _World(server, settings, connect_timeout)
         n_act = self._world.action_shape[1]

@@ -17,7 +17,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 from stable_baselines3.sac.policies import SACPolicy
 
 from . import _core
-from ._config import core_configs
+from ._config import check_keywords, core_configs
 from .envs import render_fps
 
 
@@ -43,6 +43,7 @@ class SafeMergeVecEnv(VecEnv):
         if render_mode not in (None, "rgb_array"):
             # SB3 shows "human" itself from rgb_array frames: venv.render("human").
             raise ValueError(f"invalid value for `render_mode`: {render_mode!r} (expected 'rgb_array' or None)")
+        check_keywords(kwargs, ("n_envs", "scenario", "render_mode", "info_keys"))
         f, e = core_configs(**kwargs)
         self._core = _core.BatchEnv(int(n_envs), scenario, f, e, 0, "same_step", info_keys)
         self.info_keys = self._core.info_keys
