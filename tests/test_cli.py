@@ -1,5 +1,10 @@
 """The `safemerge` command: demo, render and bench."""
 
+import inspect
+import json
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -42,10 +47,60 @@ def test_bench_runs_every_measurement(capsys):
         assert 0 < lo <= number(median) <= hi or label.startswith("ratio"), label
 
 
-def test_bench_profile_and_dictinfo_commands(capsys):
+# A stand-in for EnvPool: on import it does what EnvPool 1.2 does (envpool/jumanji's
+# configure_matplotlib): an unset MPLCONFIGDIR becomes <temp dir>/envpool-jumanji-matplotlib,
+# created there.
+_FAKE_ENVPOOL = """
+import os, tempfile
+if "MPLCONFIGDIR" not in os.environ:
+    folder = os.path.join(tempfile.gettempdir(), "envpool-jumanji-matplotlib")
+    os.makedirs(folder, exist_ok=True)
+    os.environ["MPLCONFIGDIR"] = folder
+
+class _Env:
+    class spec:
+        class config:
+            policy_frequency = 1
+    def reset(self):
+        pass
+    def step(self, action):
+        pass
+
+def make_gymnasium(name, num_envs, seed):
+    return _Env()
+"""
+
+
+def test_bench_leaves_nothing_in_the_temp_dir(tmp_path, monkeypatch):
+    import os
+    import shutil
+    import sys
+    import tempfile
+
+    from safemerge.bench import envpool_rows
+
+    (tmp_path / "envpool.py").write_text(_FAKE_ENVPOOL)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delitem(sys.modules, "envpool", raising=False)
+    monkeypatch.delenv("MPLCONFIGDIR", raising=False)
+    monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path / "config"))  # matplotlib's default config folder, here
+    temp = tempfile.gettempdir()
+    before = set(os.listdir(temp))
+    try:
+        rows, _ = envpool_rows()
+        assert rows and "MPLCONFIGDIR" not in os.environ
+        assert (tmp_path / "config" / "matplotlib").is_dir()
+        new = set(os.listdir(temp)) - before
+        assert not new, f"left in {temp}: {sorted(new)}"
+    finally:
+        monkeypatch.delitem(sys.modules, "envpool", raising=False)
+        shutil.rmtree(os.path.join(temp, "envpool-jumanji-matplotlib"), ignore_errors=True)
+
+
+def test_bench_profile_dictinfo_and_info_cost_commands(capsys):
     import re
 
-    from safemerge.bench import dictinfo, profile
+    from safemerge.bench import dictinfo, info_cost, profile
 
     # The info keys asked for do not change the step: the same rewards, so the same checksum.
     profile(["300", "1500", "adaptive"])
@@ -62,6 +117,11 @@ def test_bench_profile_and_dictinfo_commands(capsys):
     for r in rows:
         plain, wrapped, ratio = (float(c.replace(",", "")) for c in r[2:])
         assert plain > 0 and wrapped > 0 and ratio == pytest.approx(wrapped / plain, abs=0.05 + 0.01 * ratio)
+    # info-cost (once training/rllib_info_cost.py): one line per round and N, interleaved.
+    info_cost(["0.01", "2", "4", "16"])
+    lines = capsys.readouterr().out.splitlines()
+    assert [re.match(r"run (\d) N=(\d+): ", line).groups() for line in lines] == [("1", "4"), ("1", "16"), ("2", "4"), ("2", "16")], lines
+    assert all("with DictInfoToList" in line and line.endswith("µs per env step") for line in lines)
 
 
 def test_render_loads_a_trained_model_by_its_algorithm(tmp_path):
@@ -133,11 +193,16 @@ def _help(main_fn, argv, capsys) -> str:
 
 
 @pytest.mark.parametrize(
-    "command", ["demo", "render", "bench", "serve", "experiment", "training.train", "training.evaluate", "training.main_job", "training.lookahead_study"]
+    "command",
+    [
+        "demo", "render", "bench", "serve", "experiment", "training.train", "training.evaluate", "training.main_job",
+        "training.train_rllib", "training.safety_study", "training.envelope_curve",
+    ],
 )
 def test_help_shows_every_options_default_and_choices(command, capsys, monkeypatch):
     if command.startswith("training."):
-        pytest.importorskip("stable_baselines3")
+        if command in ("training.train", "training.main_job"):
+            pytest.importorskip("stable_baselines3")
         import importlib
 
         monkeypatch.syspath_prepend(str(ROOT))
@@ -149,9 +214,32 @@ def test_help_shows_every_options_default_and_choices(command, capsys, monkeypat
     for flag, help_text in entries.items():
         if flag == "--help":
             continue
-        assert "(default" in help_text, f"{command} {flag}: {help_text!r}"
+        # "(default:" with its colon: evaluate's --scenario lists "(default, random, ...)" and states no default.
+        assert "(default:" in help_text, f"{command} {flag}: {help_text!r}"
     if command in ("render", "training.train", "training.evaluate"):
         assert "{none,fixed,paper,adaptive,backup}" in text  # accepted values of --filter(s)
+
+
+@pytest.mark.parametrize("module", ["training.train_rllib", "training.evaluate"])
+def test_rllib_programs_need_no_stable_baselines3(module):
+    # `pip install '.[rllib]'` brings no SB3: train_rllib (and evaluate, which loads RLlib
+    # checkpoints) must not import it. Blocked here as if it were not installed.
+    code = (
+        "import runpy, sys; sys.modules['stable_baselines3'] = None; "
+        f"sys.argv = [{module!r}, '--help']; runpy.run_module({module!r}, run_name='__main__')"
+    )
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith("usage:") and "(default:" in done.stdout, done.stdout
+
+
+def test_train_and_train_rllib_default_to_the_same_torch_threads(monkeypatch):
+    pytest.importorskip("stable_baselines3")
+    monkeypatch.syspath_prepend(str(ROOT))
+    from training import train, train_rllib
+
+    assert train_rllib.THREADS == train.THREADS == 1
+    assert inspect.signature(train_rllib.train).parameters["threads"].default == train.THREADS
 
 
 def test_option_entries_parser_sees_a_missing_default():
@@ -233,23 +321,29 @@ def test_a_second_experiment_refuses_without_force_and_keeps_the_first(tmp_path,
     assert main([*argv, "--force"]) == 0 and fig.stat().st_mtime_ns != mtime
 
 
-def test_a_second_lookahead_study_refuses_without_force_and_keeps_the_first(tmp_path, capsys, monkeypatch):
-    pytest.importorskip("stable_baselines3")  # training.evaluate's policies
-    monkeypatch.syspath_prepend(str(ROOT))
-    from training.lookahead_study import main as study
-
-    argv = ["--episodes", "4", "--chunk", "4", "--squeezes", "1", "--out", str(tmp_path)]
-    assert study(argv) == 0
+def test_a_second_lookahead_experiment_refuses_without_force_and_keeps_the_first(tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    argv = ["experiment", "lookahead", "--trials", "4", "--chunk", "4", "--squeezes", "1", "--out", str(tmp_path)]
+    assert main(argv) == 0
     result = tmp_path / "lookahead.json"
     first = result.read_text()
+    assert json.loads(first)["args"] == {"episodes": 4, "seed": 10000, "chunk": 4, "squeezes": 1, "out": str(tmp_path), "force": False}
     capsys.readouterr()
     with pytest.raises(SystemExit) as e:
-        study([*argv[:-2], "--seed", "7", "--out", str(tmp_path)])
+        main([*argv, "--seed", "7"])
     assert e.value.code == 2
     out, err = capsys.readouterr()
     assert out == "" and "lookahead.json" in err and "--force" in err, err
     assert result.read_text() == first
-    assert study([*argv, "--seed", "7", "--force"]) == 0 and result.read_text() != first
+    assert main([*argv, "--seed", "7", "--force"]) == 0 and result.read_text() != first
+
+
+def test_an_unknown_experiment_is_named_as_the_experiment(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["experiment", "nosuch"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert "argument experiment: invalid choice: 'nosuch'" in err and "'lookahead'" in err, err
 
 
 def test_experiment_writes_into_runs_experiments_by_default(tmp_path, monkeypatch):

@@ -20,10 +20,9 @@ if not __package__:  # run as a file: import `training` from the repository root
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from safemerge._preflight import MissingExtra, refuse_overwrite, require_extra
-from safemerge.cli import HelpFormatter
-from training.lookahead_study import print_last_row
+from safemerge.cli import HelpFormatter, positive_int
+from safemerge.experiments.lookahead import print_last_row
 from training.safety_study import HUMANS, STUDY_SEED, comma_list, study_cell
-from training.train import positive_int
 
 BRAKING = (0.0, 2.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0)
 OUTPUTS = ("envelope.json", "envelope.png")

@@ -23,20 +23,15 @@ import numpy as np
 import safemerge as sm
 from safemerge import _core
 from safemerge._preflight import refuse_overwrite, require_extra
-from safemerge.cli import USAGE_ERRORS, HelpFormatter
+from safemerge.cli import USAGE_ERRORS, HelpFormatter, positive_int
+from safemerge.episodes import EVAL_SEED, cell_metrics, run_episodes
 from safemerge.experiments.figures import MODE_COLOURS, mode_style
 
 if not __package__:  # run as a file (python training/evaluate.py): import `training` from the repository root
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from training.policies import BASELINES, EGO, Policy, Scales, make_policy
-from training.train import positive_int
+from training.policies import BASELINES, Policy, make_policy
 
-# Evaluation starts are seeded from here (env i: EVAL_SEED + i), apart from the training envs'
-# first starts (seed + i for the training seed).
-EVAL_SEED = 10_000
-# The collision the ego is responsible for: it hit a vehicle ahead on its path.
-EGO_RESPONSIBLE = _core.COLLISION_KINDS.index("ahead")
 # column -> (table header, format)
 METRICS = {
     "collision_rate": ("collision", "{:.3f}"),
@@ -52,76 +47,9 @@ METRICS = {
 }
 
 
-def run_episodes(policy: Policy, filter_mode: str, episodes: int, seed: int, scenario: str = "random") -> dict:
-    """Per-episode outcomes of `policy` under `filter_mode` over `episodes` seeded episodes (env i
-    seeded seed + i, its first episode only), with each episode's sums of the per-step values the
-    metrics pool. Every array is per episode, so a range of episodes run apart (--ray) gives the
-    same rows as inside the whole batch."""
-    env = sm.BatchEnv(episodes, scenario, *policy.env_configs(filter_mode), seed, "same_step")
-    speed_scale = Scales.of(scenario).speed_scale
-    obs = env.reset(seed)
-    active = np.ones(episodes, dtype=bool)
-    out = {
-        "steps": np.zeros(episodes),
-        "return": np.zeros(episodes),
-        "collision": np.zeros(episodes, dtype=bool),
-        # The kind of the collision (an index into safemerge._core.COLLISION_KINDS; 0: none) and
-        # whether the filter's plan was valid at the step that led to it.
-        "collision_kind": np.zeros(episodes, dtype=np.int64),
-        "plan_valid": np.zeros(episodes, dtype=bool),
-        "success": np.zeros(episodes, dtype=bool),
-        "violation": np.zeros(episodes, dtype=bool),
-        "min_distance": np.full(episodes, np.inf),
-    }
-    for key in ("speed_sum", "abs_du_sum", "filter_active_sum", "infeasible_sum"):
-        out[key] = np.zeros(episodes)
-    while active.any():
-        obs, reward, terminated, truncated, final_obs, was_reset, info = env.step(policy(obs))
-        a = active
-        after = np.where(was_reset[:, None], final_obs, obs)
-        out["steps"] += a
-        out["return"] += np.where(a, reward, 0.0)
-        hit = a & info["collision"]
-        out["collision"] |= hit
-        out["collision_kind"] = np.where(hit, info["collision_kind"], out["collision_kind"])
-        out["plan_valid"] |= hit & info["feasible"]
-        out["success"] |= a & info["success"]
-        out["violation"] |= a & (info["cost"] > 0.0)
-        out["min_distance"] = np.where(a, np.minimum(out["min_distance"], info["min_distance"]), out["min_distance"])
-        out["speed_sum"] += np.where(a, after[:, EGO["v"]] * speed_scale, 0.0)
-        out["abs_du_sum"] += np.where(a, np.abs(info["u_safe"] - info["u_nominal"]), 0.0)
-        out["filter_active_sum"] += a & info["filter_active"]
-        out["infeasible_sum"] += a & ~info["feasible"]
-        active = a & ~(terminated | truncated)
-    return out
-
-
 def run_cell(policy: Policy, filter_mode: str, episodes: int, seed: int, scenario: str = "random") -> dict:
     """The metrics of `policy` under `filter_mode` over `episodes` seeded episodes."""
     return cell_metrics(policy.name, filter_mode, run_episodes(policy, filter_mode, episodes, seed, scenario), scenario)
-
-
-def cell_metrics(name: str, filter_mode: str, r: dict, scenario: str = "random") -> dict:
-    """The metrics of one cell from the per-episode outcomes of `run_episodes`."""
-    dt = float(sm.load_scenario(scenario)["filter"]["dt"])
-    steps, success = r["steps"], r["success"]
-    episodes = len(steps)
-    total = steps.sum()
-    return {
-        "policy": name,
-        "filter": filter_mode,
-        "episodes": episodes,
-        "collision_rate": float(r["collision"].mean()),
-        "ego_collision_rate": float((r["collision_kind"] == EGO_RESPONSIBLE).mean()),
-        "violation_rate": float(r["violation"].mean()),
-        "success_rate": float(success.mean()),
-        "time_to_pass_s": float(steps[success].mean() * dt) if success.any() else math.nan,
-        "mean_speed": float(r["speed_sum"].sum() / total),
-        "mean_abs_du": float(r["abs_du_sum"].sum() / total),
-        "filter_active_share": float(r["filter_active_sum"].sum() / total),
-        "infeasible_share": float(r["infeasible_sum"].sum() / total),
-        "mean_return": float(r["return"].mean()),
-    }
 
 
 def format_table(rows: Sequence[dict]) -> str:

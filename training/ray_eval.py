@@ -15,7 +15,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from safemerge import scale
-from training.evaluate import cell_metrics, run_episodes
+from safemerge.episodes import cell_metrics, run_episodes
 from training.policies import make_policy
 
 #: The job's runtime_env (`scale.connect(..., runtime_env=RUNTIME_ENV)`): the workers import

@@ -12,7 +12,7 @@ from typing import Optional
 
 import numpy as np
 
-from training.policies import Policy, fixed_batches
+from safemerge.policies import Policy, fixed_batches
 
 
 def run_folder(path: str | Path) -> Optional[Path]:

@@ -32,11 +32,10 @@ if not __package__:  # run as a file: import `training` from the repository root
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from safemerge._preflight import refuse_overwrite
-from safemerge.cli import HelpFormatter
-from training.evaluate import EGO_RESPONSIBLE, run_episodes
-from training.lookahead_study import print_last_row
+from safemerge.cli import HelpFormatter, positive_int
+from safemerge.experiments.lookahead import print_last_row
+from safemerge.episodes import EGO_RESPONSIBLE, run_episodes
 from training.policies import make_policy
-from training.train import positive_int
 
 #: The kinds of human, by the scenario that draws them.
 HUMANS = {

@@ -32,7 +32,7 @@ import safemerge as sm
 import safemerge.sb3
 from safemerge import _core
 from safemerge._preflight import PREFLIGHT_ERRORS, refuse_overwrite
-from safemerge.cli import HelpFormatter
+from safemerge.cli import HelpFormatter, positive_int
 
 ALGOS = {"ppo": PPO, "sac": SAC}
 # torch CPU threads. One is the fastest for this small MLP, and by far once anything else runs:
@@ -190,14 +190,6 @@ def train(
     config_path = out / "config.json"
     config_path.write_text(json.dumps(config, indent=2))
     return {"model": str(model_path), "config": str(config_path), "tb": tb, "name": config["name"], **timings}
-
-
-def positive_int(text: str) -> int:
-    """An argparse type: an int >= 1."""
-    n = int(text)
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"expected an int >= 1, got {n}")
-    return n
 
 
 def format_timings(t: dict) -> str:

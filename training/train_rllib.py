@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import importlib.metadata
 import json
 import sys
 import time
@@ -26,13 +25,14 @@ import numpy as np
 
 import safemerge as sm
 from safemerge import _core
+from safemerge.cli import HelpFormatter, positive_int
 
-if not __package__:  # run as a file: import `training` from the repository root
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from training.train import positive_int
-
+# Nothing here imports training/train.py: that module imports Stable-Baselines3, which the
+# `rllib` extra does not install (tests/test_training.py runs --help with SB3 blocked).
 ALGOS = ("ppo",)
+# torch CPU threads of the driver: 1, as training/train.py's THREADS (one thread is the fastest for
+# this small MLP on a shared 2-core machine; a test keeps the two defaults equal).
+THREADS = 1
 
 
 def _versions() -> dict:
@@ -75,7 +75,7 @@ def train(
     out: str | Path = "runs/train_rllib",
     address: Optional[str] = None,
     progress_bar: bool = True,
-    threads: int = 2,
+    threads: int = THREADS,
     verbose: int = 0,
     rollout_fragment_length: int = 128,
 ) -> dict:
@@ -184,21 +184,21 @@ def format_timings(t: dict) -> str:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--algo", default="ppo", choices=ALGOS)
-    p.add_argument("--filter", default="adaptive", choices=_core.FILTER_MODES)
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
+    p.add_argument("--algo", default="ppo", choices=ALGOS, help="RLlib algorithm")
+    p.add_argument("--filter", default="adaptive", choices=_core.FILTER_MODES, help="the env's filter mode")
     p.add_argument("--alpha", type=float, default=None, help="nominal alpha_bar (default: the scenario's)")
-    p.add_argument("--action", default="accel", choices=_core.ACTION_MODES)
-    p.add_argument("--timesteps", type=positive_int, default=100_000)
+    p.add_argument("--action", default="accel", choices=_core.ACTION_MODES, help="accel: the agent sets u_bar; accel_alpha: u_bar and alpha_bar")
+    p.add_argument("--timesteps", type=positive_int, default=100_000, help="env steps to sample (whole iterations: the last may pass it)")
     p.add_argument("--num-env-runners", type=int, default=2, help="Ray actors that sample (0: the driver samples)")
     p.add_argument("--num-envs-per-runner", type=positive_int, default=16, help="envs of each runner's Rust batch")
     p.add_argument("--rollout-fragment-length", type=positive_int, default=128, help="steps per env per iteration")
-    p.add_argument("--address", default=None, help="a Ray cluster (auto, host:6379, ray://host:10001; default: $RAY_ADDRESS or a local Ray)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--threads", type=positive_int, default=2, help="torch CPU threads of the driver")
+    p.add_argument("--address", default=None, help="a Ray cluster: auto, host:6379 or ray://host:10001 (default: $RAY_ADDRESS or a local Ray)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the algorithm and of the envs")
+    p.add_argument("--threads", type=positive_int, default=THREADS, help="torch CPU threads of the driver")
     p.add_argument("--no-progress", action="store_true", help="disable the progress bar")
     p.add_argument("--verbose", type=int, default=0, choices=[0, 1], help="1: one line per iteration")
-    p.add_argument("--out", default="runs/train_rllib")
+    p.add_argument("--out", default="runs/train_rllib", help="run folder: checkpoint/, config.json")
     args = p.parse_args(argv)
     if args.num_env_runners < 0:
         p.error(f"invalid value for --num-env-runners: {args.num_env_runners} (expected an int >= 0)")

@@ -10,11 +10,17 @@ Rows that compare envs at one N step the same actions (zeros: ū in the middle o
 
 from __future__ import annotations
 
+import atexit
+import contextlib
+import os
 import platform
+import shutil
 import statistics
+import tempfile
 import time
 from dataclasses import dataclass
-from typing import Callable, Optional
+from pathlib import Path
+from typing import Callable, Iterator, Optional
 
 import numpy as np
 
@@ -133,11 +139,38 @@ def cartpole_rows() -> list[Row]:
     ]
 
 
+@contextlib.contextmanager
+def _matplotlib_config_dir() -> Iterator[None]:
+    """MPLCONFIGDIR set while a peer is imported, unless it is set already. EnvPool's import sets
+    an unset MPLCONFIGDIR to /tmp/envpool-jumanji-matplotlib and creates that folder, which
+    outlives the bench; pointed first at the folder matplotlib uses by default
+    ($XDG_CONFIG_HOME/matplotlib, or ~/.config/matplotlib), it creates nothing in the temp dir.
+    Where that folder is not writable, a temp folder of our own, removed at exit (as matplotlib
+    does with its own fallback). The environment is restored afterwards."""
+    if "MPLCONFIGDIR" in os.environ:
+        yield
+        return
+    folder = Path(os.environ.get("XDG_CONFIG_HOME") or Path.home() / ".config") / "matplotlib"
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        if not os.access(folder, os.W_OK):
+            raise PermissionError(folder)
+    except OSError:
+        folder = Path(tempfile.mkdtemp(prefix="safemerge-bench-matplotlib-"))
+        atexit.register(shutil.rmtree, folder, ignore_errors=True)
+    os.environ["MPLCONFIGDIR"] = str(folder)
+    try:
+        yield
+    finally:
+        os.environ.pop("MPLCONFIGDIR", None)
+
+
 def envpool_rows() -> Optional[tuple[list[Row], float]]:
     """EnvPool's C++ highway `Merge-v0` at each N (synchronous: batch_size = num_envs), with the
     meta-action IDLE; and the simulated seconds of one of its steps (1 / policy_frequency)."""
     try:
-        import envpool
+        with _matplotlib_config_dir():
+            import envpool
     except ImportError:
         return None
     rows, step_s = [], None
@@ -345,7 +378,7 @@ def count_region(argv: list[str]) -> None:
     print(f"{which} N={n} filter={filter} info_keys={keys}: {steps} steps, {faults / steps:.1f} minor page faults per step")
 
 
-# --- Timings outside the table: `python -m safemerge.bench profile|dictinfo|rllib-sample ...`. ---
+# --- Timings outside the table: `python -m safemerge.bench profile|dictinfo|info-cost|rllib-sample ...`. ---
 
 
 def profile(argv: list[str]) -> None:
@@ -402,6 +435,42 @@ def dictinfo(argv: list[str]) -> None:
             print(f"| {n} | {'all' if keys is None else ', '.join(keys)} | {a:,.1f} | {b:,.1f} | {b / a:.1f} |")
 
 
+def info_cost(argv: list[str]) -> None:
+    """`info-cost [SECONDS] [ROUNDS] [N ...]`: what RLlib's per-env info conversion costs, the Rust
+    vector env stepped alone and wrapped in Gymnasium's DictInfoToList (as RLlib's env runner
+    wraps it), every info key, at each N (default 64 1024 4096), for SECONDS each (default 2),
+    ROUNDS times (default 2), the sizes interleaved; one line per round and N."""
+    import gymnasium as gym
+    from gymnasium.wrappers.vector import DictInfoToList
+
+    import safemerge  # noqa: F401  (registers the ids)
+
+    seconds = float(argv[0]) if argv else 2.0
+    rounds = int(argv[1]) if len(argv) > 1 else 2
+    sizes = [int(n) for n in argv[2:]] or [64, 1024, 4096]
+
+    def seconds_per_step(n: int, wrap: bool) -> float:
+        env = gym.make_vec("SafeMerge-v0", num_envs=n, vectorization_mode="vector_entry_point")
+        env = DictInfoToList(env) if wrap else env
+        actions = np.zeros((n, 1), np.float32)
+        env.reset(seed=0)
+        for _ in range(5):
+            env.step(actions)
+        per_step = 1.0 / _timed(lambda: env.step(actions), 1, seconds)
+        env.close()
+        return per_step
+
+    for r in range(rounds):
+        for n in sizes:
+            raw, listed = seconds_per_step(n, False), seconds_per_step(n, True)
+            print(
+                f"run {r + 1} N={n}: step {raw * 1e3:.2f} ms ({n / raw / 1e6:.2f} M env-steps/s), "
+                f"with DictInfoToList {listed * 1e3:.2f} ms ({n / listed / 1e6:.2f} M env-steps/s): "
+                f"{(listed - raw) / n * 1e6:.2f} µs per env step",
+                flush=True,
+            )
+
+
 def rllib_sample(argv: list[str]) -> None:
     """`rllib-sample [SAMPLES]`: ms per `sample()` of an RLlib env runner (`ppo_config` with
     num_env_runners=0: 16 envs x 128 steps), with DICTINFO_KEYS and with every info key, SAMPLES
@@ -439,6 +508,6 @@ def rllib_sample(argv: list[str]) -> None:
 if __name__ == "__main__":
     import sys
 
-    commands = {"profile": profile, "dictinfo": dictinfo, "rllib-sample": rllib_sample}
+    commands = {"profile": profile, "dictinfo": dictinfo, "info-cost": info_cost, "rllib-sample": rllib_sample}
     command = commands.get(sys.argv[1] if len(sys.argv) > 1 else "", count_region)
     command(sys.argv[2:] if command is not count_region else sys.argv[1:])

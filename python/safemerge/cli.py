@@ -15,12 +15,13 @@ USAGE_ERRORS = (ValueError, ConnectionError, *PREFLIGHT_ERRORS)
 
 
 class HelpFormatter(argparse.RawDescriptionHelpFormatter):
-    """Every option's help ends with its default, unless the help text states it as "(default: ..."; the
-    description keeps its line breaks. Shared by `safemerge` and the `training` scripts."""
+    """Every option's help ends with its default, unless the help text states it as "(default: ..."
+    (the colon counts: a list of scenarios that begins "(default, random, ..." states no default);
+    the description keeps its line breaks. Shared by `safemerge` and the `training` scripts."""
 
     def _get_help_string(self, action):
         text = action.help or ""
-        if not action.option_strings or action.default is argparse.SUPPRESS or "(default" in text:
+        if not action.option_strings or action.default is argparse.SUPPRESS or "(default:" in text:
             return text
         d = action.default
         if isinstance(action, argparse._StoreTrueAction):
@@ -99,8 +100,8 @@ def _count(text: str) -> int:
     return n
 
 
-def _positive(text: str) -> int:
-    """An argparse type: an int >= 1."""
+def positive_int(text: str) -> int:
+    """An argparse type: an int >= 1 (the `training` scripts use it too)."""
     n = int(text)
     if n < 1:
         raise argparse.ArgumentTypeError(f"expected an int >= 1, got {n}")
@@ -108,6 +109,7 @@ def _positive(text: str) -> int:
 
 
 def main(argv=None) -> int:
+    from .experiments.lookahead import CHUNK as LOOKAHEAD_CHUNK, SQUEEZES as LOOKAHEAD_SQUEEZES
     from .experiments.report import EXPERIMENTS, main as experiment_main
 
     p = argparse.ArgumentParser(prog="safemerge", description=__doc__, formatter_class=HelpFormatter)
@@ -137,7 +139,7 @@ def main(argv=None) -> int:
 
     b = command("bench", "steps per second of the filter, the env and the vector env")
     b.add_argument("--seconds", type=float, default=1.0, help="time budget per measurement [s]")
-    b.add_argument("--repeats", type=_positive, default=5, help="measurements per row; the median is reported")
+    b.add_argument("--repeats", type=positive_int, default=5, help="measurements per row; the median is reported")
     b.add_argument("--filters", nargs="+", default=["adaptive", "backup", "none"], choices=_core.FILTER_MODES, help="filter modes of the vector-env rows")
     b.set_defaults(func=_bench)
 
@@ -153,9 +155,13 @@ def main(argv=None) -> int:
     s.set_defaults(func=_serve)
 
     e = command("experiment", "reproduce an experiment of the paper's Section IV: print its tables, write its figures")
-    e.add_argument("name", choices=[*EXPERIMENTS, "all"], help="the experiment ('all' runs every one)")
-    e.add_argument("--trials", type=_count, default=None, help="trials of the validity study (default: 400; beyond: 100000)")
-    e.add_argument("--seed", type=int, default=0, help="seed of the studies' starts and noise")
+    # The positional's name is the one argparse gives in an error: "argument experiment: invalid choice".
+    e.add_argument("experiment", choices=[*EXPERIMENTS, "all"], help="the experiment ('all' runs every one)")
+    e.add_argument(
+        "--trials", type=_count, default=None,
+        help="trials of the validity study (default: 400; beyond: 100000; lookahead: episodes per policy and mode, 20000)",
+    )
+    e.add_argument("--seed", type=int, default=0, help="seed of the studies' starts and noise (lookahead: episode i starts from 10000 + seed + i)")
     e.add_argument(
         "--out", default="runs/experiments",
         help="directory for the PNG figures ('' writes none; the committed figures: docs/figures with --force)",
@@ -165,6 +171,8 @@ def main(argv=None) -> int:
     e.add_argument("--mode", default="adaptive", choices=[*_core.FILTER_MODES, "all"], help="validity: filter mode")
     e.add_argument("--alpha-range", type=float, nargs=2, default=None, metavar=("LO", "HI"), help="validity: range of the nominal alpha (default: 0.1 1.0)")
     e.add_argument("--sample", type=_count, default=60, help="validity: trials drawn in the figure")
+    e.add_argument("--chunk", type=positive_int, default=LOOKAHEAD_CHUNK, help="lookahead: envs per Rust batch")
+    e.add_argument("--squeezes", type=positive_int, default=LOOKAHEAD_SQUEEZES, help="lookahead: rows of the squeeze table")
     e.add_argument(
         "--ray", nargs="?", const="", default=None, metavar="ADDRESS",
         help="validity: run the trials as Ray tasks, bit-identical to a local run (ADDRESS: a cluster, e.g. auto or host:6379; none: $RAY_ADDRESS or a local Ray)",

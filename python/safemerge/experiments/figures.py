@@ -227,3 +227,30 @@ def plot_alpha_sweep(sweep: dict, path) -> Path:
     fig.suptitle(f"validity study, ᾱ ~ U(0.1, 15), {sweep['trials']} trials per curve")
     fig.tight_layout()
     return _save(fig, path)
+
+
+def plot_squeeze(traces: dict, seed: int, policy: str, path) -> Path:
+    """Smallest distance and u over one squeeze (`lookahead.squeeze_traces`), one line per mode.
+    The time axis ends 2 s after the first mode's episode ends (the collision), and the distance
+    axis holds every line over that window."""
+    plt = _plt()
+    r_safe = float(_core.load_scenario("random")["filter"]["r_safe"])
+    t_end = min(tr["t"][-1] for tr in traces.values()) + 2.0
+    fig, (ax_d, ax_u) = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
+    top = 0.0
+    for mode, tr in traces.items():
+        t = np.asarray(tr["t"])
+        shown = t <= t_end
+        top = max(top, float(np.max(np.asarray(tr["distance"])[shown])))
+        ax_d.plot(t, tr["distance"], color=MODE_COLOURS[mode], ls=_MODE_LINES[mode]["ls"], lw=1.8, label=f"{mode}{' (collides)' if tr['collision'] else ''}")
+        ax_u.plot(t, tr["u"], color=MODE_COLOURS[mode], ls=_MODE_LINES[mode]["ls"], lw=1.8, label=f"u ({mode})")
+    longest = max(traces.values(), key=lambda tr: len(tr["t"]))
+    ax_u.plot(longest["t"], longest["u_nominal"], color="0.5", ls=":", label="ū (policy)")
+    ax_d.axhline(r_safe, color="k", ls="--", lw=1, label="R_safe")
+    ax_d.set(ylabel="smallest distance [m]", ylim=(0.0, 1.05 * max(top, r_safe)), xlim=(0.0, t_end),
+             title=f"a squeeze: SafeMerge-v0 seed {seed}, policy {policy}")
+    ax_d.legend(loc="upper left")
+    ax_u.set(ylabel="acceleration [m/s²]", xlabel="time [s]")
+    ax_u.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    return _save(fig, path)

@@ -12,6 +12,7 @@ import numpy as np
 from .figures import plot_alpha, plot_alpha_sweep, plot_fixed_vs_adaptive, plot_initial_conditions, plot_validity, plot_validity_grid
 from .. import _core
 from .._preflight import refuse_overwrite, require_extra
+from . import lookahead
 from .studies import VALIDITY_ALPHA_RANGE, alpha_effect, alpha_sweep, beyond, fixed_vs_adaptive, initial_conditions, validity, validity_traces
 
 
@@ -150,8 +151,11 @@ def _run_beyond(args) -> None:
         _print(f"figure: {plot_alpha_sweep(sweep, Path(args.out) / 'alpha_sweep.png')}")
 
 
-#: `safemerge experiment NAME`: the experiments in the order `all` runs them.
-EXPERIMENTS = {"validity": _run_validity, "fixed_vs_adaptive": _run_fixed, "alpha": _run_alpha, "initial_conditions": _run_cases, "beyond": _run_beyond}
+#: `safemerge experiment EXPERIMENT`: the experiments in the order `all` runs them.
+EXPERIMENTS = {
+    "validity": _run_validity, "fixed_vs_adaptive": _run_fixed, "alpha": _run_alpha, "initial_conditions": _run_cases, "beyond": _run_beyond,
+    "lookahead": lookahead.run,
+}
 #: The figures each experiment writes into --out (known before it runs, so that nothing is
 #: computed for a run that would overwrite a figure).
 FIGURES = {
@@ -160,16 +164,17 @@ FIGURES = {
     "alpha": lambda args: ["alpha_behind.png", "alpha_ahead.png"],
     "initial_conditions": lambda args: ["initial_conditions.png"],
     "beyond": lambda args: ["alpha_sweep.png"],
+    "lookahead": lambda args: list(lookahead.OUTPUTS),  # its data files too
 }
 
 
 def main(args) -> int:
-    """`safemerge experiment NAME`: prints the tables (Markdown) and writes the figures to --out.
+    """`safemerge experiment EXPERIMENT`: prints the tables (Markdown) and writes the figures to --out.
     Before any work: matplotlib must be installed when figures are asked for, and no figure in
     --out may exist unless `args.force`."""
-    which = list(EXPERIMENTS) if args.name == "all" else [args.name]
+    which = list(EXPERIMENTS) if args.experiment == "all" else [args.experiment]
     if getattr(args, "ray", None) is not None and which != ["validity"]:
-        raise ValueError(f"invalid value for `--ray`: it runs the validity study, not {args.name!r}")
+        raise ValueError(f"invalid value for `--ray`: it runs the validity study, not {args.experiment!r}")
     if args.out:
         require_extra("matplotlib", "plot", "safemerge experiment (its figures; --out '' writes none)")
         refuse_overwrite([Path(args.out) / f for name in which for f in FIGURES[name](args)], getattr(args, "force", False))
