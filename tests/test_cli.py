@@ -338,6 +338,36 @@ def test_a_second_lookahead_experiment_refuses_without_force_and_keeps_the_first
     assert main([*argv, "--seed", "7", "--force"]) == 0 and result.read_text() != first
 
 
+def test_ray_runs_check_their_outputs_and_models_before_they_connect(tmp_path, capsys, monkeypatch):
+    # evaluate --ray and experiment --ray refuse an earlier output (and evaluate a bad model)
+    # before they connect to Ray: here a connection fails the test, and no Ray is started.
+    pytest.importorskip("matplotlib")
+    import safemerge.scale
+
+    def no_ray(*args, **kwargs):
+        raise AssertionError("connected to Ray before the preflight")
+
+    monkeypatch.setattr(safemerge.scale, "connect", no_ray)
+    monkeypatch.syspath_prepend(str(ROOT))
+    from training import evaluate
+
+    (tmp_path / "eval.json").write_text("[]")
+    base = ["--episodes", "2", "--policies", "constant", "--filters", "none", "--ray"]
+    for argv, why in (
+        ([*base, "--out", str(tmp_path)], "eval.json"),
+        ([*base, "--models", str(tmp_path / "nowhere.zip"), "--out", str(tmp_path / "new"), "--force"], "invalid policy"),
+    ):
+        with pytest.raises(SystemExit) as e:
+            evaluate.main(argv)
+        assert e.value.code == 2
+        err = capsys.readouterr().err
+        assert why in err, err
+    (tmp_path / "validity.png").write_bytes(b"")
+    with pytest.raises(SystemExit) as e:
+        main(["experiment", "validity", "--trials", "4", "--out", str(tmp_path), "--ray"])
+    assert e.value.code == 2 and "validity.png" in capsys.readouterr().err
+
+
 def test_an_unknown_experiment_is_named_as_the_experiment(capsys):
     with pytest.raises(SystemExit) as e:
         main(["experiment", "nosuch"])

@@ -20,6 +20,7 @@ pytest.importorskip("dm_env_rpc")
 import grpc  # noqa: E402
 import gymnasium as gym  # noqa: E402
 from dm_env_rpc.v1 import compliance, connection, dm_env_adaptor, dm_env_rpc_pb2 as pb, error, tensor_utils  # noqa: E402
+from gymnasium.error import ResetNeeded  # noqa: E402
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 
 import safemerge  # noqa: E402,F401  (registers the ids)
@@ -264,6 +265,48 @@ def test_single_env_is_bit_identical_and_passes_the_checker(server):
     ref.close()
 
 
+def test_a_dict_scenario_runs_remotely_as_in_process(server):
+    # The in-process env takes a scenario dict; the remote one sends it as the TOML text of the
+    # same scenario: the same trajectories bit for bit.
+    scn = safemerge.load_scenario("random")
+    scn["filter"]["alpha"] = 0.3
+    scn["random"]["n_merging"] = [2, 2]
+    out = []
+    for kw in ({}, {"server": server.addr}):
+        venv = gym.make_vec("SafeMerge-v0", num_envs=4, vectorization_mode="vector_entry_point", scenario=scn, max_episode_steps=60, **kw)
+        out.append(_rollout_vec(venv, 5, 130))
+        venv.close()
+    _assert_same(*out)
+    env = gym.make("SafeMerge-v0", server=server.addr, scenario={"steps": 5})
+    ref = gym.make("SafeMerge-v0", scenario={"steps": 5})
+    np.testing.assert_array_equal(env.reset(seed=2)[0], ref.reset(seed=2)[0])
+    env.close()
+
+
+def test_a_remote_env_asks_for_reset_after_an_episode_ends(server):
+    # In-process, a step after the end goes on in the ended episode; the server's world would
+    # start a new one at that step, so the remote env raises ResetNeeded (remote.py says why).
+    local = gym.make("SafeMerge-v0").unwrapped
+    remote = gym.make("SafeMerge-v0", server=server.addr).unwrapped
+    full = np.ones(1, np.float32)
+    ends = []
+    for env in (local, remote):
+        env.reset(seed=1)
+        for k in range(400):
+            *_, terminated, _, info = env.step(full)
+            if terminated:
+                ends.append((k, info["success"], info["collision"]))
+                break
+    assert len(ends) == 2 and ends[0] == ends[1]  # the same episode, ended at the same step
+    assert local.step(full)[2]  # steps on, still terminated
+    with pytest.raises(ResetNeeded, match="after an episode's end"):
+        remote.step(full)
+    obs, _ = remote.reset(seed=1)
+    np.testing.assert_array_equal(obs, local.reset(seed=1)[0])
+    remote.step(full)
+    remote.close()
+
+
 def test_two_clients_at_once(server):
     """Two clients stepping at the same time in two threads each see their own world."""
     refs = [_rollout_vec(gym.make_vec("SafeMerge-v0", num_envs=n, vectorization_mode="vector_entry_point"), s, 150, s)
@@ -383,8 +426,8 @@ def test_malformed_requests_get_clear_errors_and_the_server_goes_on(server):
     venv.close()
     with pytest.raises(ValueError, match="invalid value for `filter`"):
         gym.make("SafeMerge-v0", server=server.addr, filter="adaptve")
-    with pytest.raises(ValueError, match="a dict"):
-        gym.make("SafeMerge-v0", server=server.addr, scenario={"steps": 5})
+    with pytest.raises(ValueError, match=r"scenario\.bogus"):
+        gym.make("SafeMerge-v0", server=server.addr, scenario={"bogus": 1})
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])

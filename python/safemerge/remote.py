@@ -67,9 +67,10 @@ def _pack_doubles(t, values: np.ndarray) -> None:
 def world_settings(num_envs: int, scenario: Any = "random", max_episode_steps: Optional[int] = None, **keywords: Any) -> dict:
     """The create_world settings (name -> value) of the in-process env's arguments. None keeps a
     default; `reward={...}` becomes `reward.<weight>` settings; a scenario is an embedded name or
-    TOML text (the server reads no files)."""
+    TOML text (the server reads no files), and a dict is sent as the TOML text of the scenario the
+    core reads from it (the fields it leaves out at their built-in defaults, as in-process)."""
     if isinstance(scenario, dict):
-        raise ValueError("invalid value for `scenario`: a dict (a remote world takes an embedded scenario name or TOML text)")
+        scenario = scenario_toml(scenario)
     settings = {"num_envs": int(num_envs), "scenario": scenario}
     if max_episode_steps is not None:
         settings["max_episode_steps"] = int(max_episode_steps)
@@ -83,6 +84,14 @@ def world_settings(num_envs: int, scenario: Any = "random", max_episode_steps: O
         else:
             settings[k] = v
     return settings
+
+
+def scenario_toml(scenario: dict) -> str:
+    """A scenario dict as the TOML text of the whole scenario the core parses from it; a bad
+    dict raises `ValueError` naming the field (`scenario.<field>`), as in-process."""
+    from ._core import Simulator
+
+    return Simulator(scenario).scenario_toml()
 
 
 class _World:
@@ -237,6 +246,12 @@ class RemoteEnv(gym.Env):
         return obs[0], {}
 
     def step(self, action):
+        # After an episode's end the in-process env steps on in the ended episode; this one asks
+        # for reset() instead, on purpose. The server's world is a batch env that autoresets
+        # (NEXT_STEP, dm_env's sequences: the step after a LAST one starts a new sequence), so a
+        # step here would silently return the first step of a new episode from a fresh start, not
+        # the ended episode going on. Gymnasium leaves stepping past an end undefined; an error is
+        # the answer that cannot be mistaken for the in-process one.
         if self._needs_reset:
             raise ResetNeeded("Cannot call env.step() before calling env.reset() (also after an episode's end)")
         a = np.asarray(action, dtype=np.float64).reshape(1, -1)
