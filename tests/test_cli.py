@@ -31,6 +31,36 @@ def test_render_writes_an_animated_gif(tmp_path):
         assert frame.ndim == 3 and frame.shape[2] == 3
 
 
+def test_the_gif_key_names_the_renderers_colours(tmp_path):
+    # Every colour the key explains is one the Rust renderer draws (the ego blue while the filter
+    # lets u_bar through, orange while it modifies it; the others; the merge zone's tick), and
+    # every frame of a GIF carries the key.
+    pytest.importorskip("PIL.Image")
+    import gymnasium as gym
+
+    from safemerge.render import EGO_COLOURS, KEY, OTHERS_COLOUR, TICK_COLOUR, overlay
+
+    blue, orange, _red = EGO_COLOURS.values()
+    wanted = {blue, orange, OTHERS_COLOUR, TICK_COLOUR}
+    seen = set()
+    # Seed 1 under full throttle: the filter lets u_bar through, then steps in (at step 21).
+    env = gym.make("SafeMerge-v0", filter="adaptive", render_mode="rgb_array")
+    env.reset(seed=1)
+    for _ in range(60):
+        frame = env.render()
+        seen |= {c for c in wanted if (frame == c).all(axis=-1).any()}
+        *_, term, trunc, _ = env.step(np.ones(1, np.float32))
+        if term or trunc:
+            break
+    assert seen == wanted, wanted - seen
+    keyed = np.asarray(overlay(frame, ["t"]))
+    bare = np.asarray(overlay(frame, ["t"], key=False))
+    h, w, _ = frame.shape
+    assert (keyed[h // 2 :, w // 2 :] != bare[h // 2 :, w // 2 :]).any()  # the key, bottom right
+    assert (keyed[: h // 2] == bare[: h // 2]).all()
+    assert len(KEY) == 6 and all(label for label, _ in KEY)
+
+
 def test_bench_runs_every_measurement(capsys):
     # A smoke run of the command: every row printed with a positive median and a spread around
     # it (speed is never asserted).

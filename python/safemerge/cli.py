@@ -124,7 +124,7 @@ def main(argv=None) -> int:
     d.add_argument("--seed", type=int, default=0, help="seed of the simulator's noise")
     d.set_defaults(func=_demo)
 
-    r = command("render", "write a GIF of one episode, with time, filter mode, u and α drawn on every frame")
+    r = command("render", "write a GIF of one episode, with time, filter mode, u and α drawn on every frame, and a key to its colours")
     r.add_argument("--env", default="SafeMerge-v0", choices=list(ENV_IDS), metavar="ID", help=f"a registered env id: {', '.join(ENV_IDS)}")
     r.add_argument("--filter", default="adaptive", choices=_core.FILTER_MODES, help="filter mode")
     r.add_argument(

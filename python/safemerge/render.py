@@ -1,4 +1,4 @@
-"""Episode GIFs from the Rust renderer (Pillow writes the file and draws the text overlay)."""
+"""Episode GIFs from the Rust renderer (Pillow writes the file and draws the text overlay and the key)."""
 
 from __future__ import annotations
 
@@ -43,21 +43,66 @@ def _policy(name: str, model, env):
     return lambda obs: model.predict(obs, deterministic=True)[0]
 
 
-def overlay(frame: np.ndarray, lines: list[str]):
-    """The frame as a PIL image with `lines` of text in a dark box at its top left."""
-    from PIL import Image, ImageDraw, ImageFont
+#: The colours of the Rust renderer (rust/core/src/render.rs) and what they mean, the key drawn
+#: on every GIF frame: the ego's three colours, the other vehicles', the rings and the tick.
+EGO_COLOURS = {
+    "ego: filter lets u_bar through": (40, 110, 230),
+    "ego: filter modifies u_bar": (245, 150, 30),
+    "ego: no alpha feasible": (220, 40, 40),
+}
+OTHERS_COLOUR = (225, 225, 225)
+TICK_COLOUR = (240, 240, 240)
+KEY = [
+    *EGO_COLOURS.items(),
+    ("other vehicles", OTHERS_COLOUR),
+    ("rings: R_safe/2 (overlap = closer than R_safe)", None),
+    ("white tick: end of the merge zone", TICK_COLOUR),
+]
+
+
+def _font(size: int = 13):
+    from PIL import ImageFont
+
+    try:
+        return ImageFont.load_default(size=size)
+    except TypeError:  # Pillow < 10.1: the fixed-size bitmap font
+        return ImageFont.load_default()
+
+
+def overlay(frame: np.ndarray, lines: list[str], key: bool = True):
+    """The frame as a PIL image with `lines` of text in a dark box at its top left and, with
+    `key`, the key of its colours and marks in a box at its bottom right (over the grass: the
+    ramp joins from the lower left)."""
+    from PIL import Image, ImageDraw
 
     image = Image.fromarray(frame)
     draw = ImageDraw.Draw(image, "RGBA")
-    try:
-        font = ImageFont.load_default(size=13)
-    except TypeError:  # Pillow < 10.1: the fixed-size bitmap font
-        font = ImageFont.load_default()
+    font = _font(13)
     text = "\n".join(lines)
     left, top, right, bottom = draw.multiline_textbbox((8, 6), text, font=font, spacing=3)
     draw.rectangle((left - 5, top - 4, right + 5, bottom + 4), fill=(0, 0, 0, 150))
     draw.multiline_text((8, 6), text, font=font, fill=(255, 255, 255, 255), spacing=3)
+    if key:
+        _draw_key(draw, image.size)
     return image
+
+
+def _draw_key(draw, size: tuple[int, int]) -> None:
+    font = _font(11)
+    row, swatch, pad = 13, 10, 5
+    width = max(draw.textlength(label, font=font) for label, _ in KEY) + swatch + 3 * pad
+    x0, y0 = size[0] - width - 4, size[1] - row * len(KEY) - 2 * pad - 4
+    draw.rectangle((x0, y0, size[0] - 4, size[1] - 4), fill=(0, 0, 0, 150))
+    for i, (label, colour) in enumerate(KEY):
+        y = y0 + pad + i * row
+        box = (x0 + pad, y + 1, x0 + pad + swatch, y + 1 + swatch)
+        if colour is None:  # a ring
+            draw.ellipse(box, outline=(225, 225, 225, 255), width=1)
+        elif colour == TICK_COLOUR:
+            draw.rectangle((box[0] + swatch // 2 - 1, box[1], box[0] + swatch // 2, box[3]), fill=(*colour, 255))
+        else:
+            draw.rectangle(box, fill=(*colour, 255))
+        draw.text((box[2] + pad, y), label, font=font, fill=(255, 255, 255, 255))
 
 
 def _caption(t: float, filter: str, info: Optional[dict]) -> list[str]:
@@ -69,7 +114,8 @@ def _caption(t: float, filter: str, info: Optional[dict]) -> list[str]:
 
 
 def write_gif(path, env_id: str = "SafeMerge-v0", filter: str = "adaptive", policy: str = "random", seed: int = 0, max_steps: int = 300) -> Path:
-    """One episode as an animated GIF with a text overlay (time, filter mode, applied u, α). A
+    """One episode as an animated GIF with a text overlay (time, filter mode, applied u, α) and the
+    key of the picture's colours and marks (`KEY`). A
     trained model (its .zip or run folder) runs with the env keywords it was trained with
     (`config.json` beside it), the filter mode excepted."""
     require_extra("PIL.Image", "render", "writing a GIF")

@@ -39,9 +39,16 @@ def _plt():
     return plt
 
 
-def plot_validity(traces: list, study: dict, path) -> Path:
+#: Which starts the randomized studies accept (docs/experiments.md, "Which starts"), as the
+#: validity figure states it. Up to commit a7791de the rule checked each vehicle alone.
+START_RULE = "starts: those with a valid backup maneuver of mode backup (the current start rule)"
+EARLIER_START_RULE = "starts: the earlier start rule's, each vehicle checked alone (commit a7791de; docs/experiments.md, \"Which starts\")"
+
+
+def plot_validity(traces: list, study: dict, path, starts: str = START_RULE) -> Path:
     """Distance to the merging vehicle over time for a sample of trials, with R_safe (paper Fig. 2),
-    and the distribution of the minimum distance over the whole study."""
+    and the distribution of the minimum distance over the whole study; `starts`, the start rule
+    the trials were drawn with, is written under the panels."""
     plt = _plt()
     cfg = study["config"]
     fig, (ax, hx) = plt.subplots(1, 2, figsize=(11, 4.2), gridspec_kw={"width_ratios": [2, 1]})
@@ -62,7 +69,8 @@ def plot_validity(traces: list, study: dict, path) -> Path:
     s = study["summary"]
     hx.set(xlabel="minimum distance per trial [m]", ylabel="trials",
            title=f"{s['trials']} trials:\n{s['collisions']} collisions, {s['violation_trials']} below $R_{{safe}}$")
-    fig.tight_layout()
+    fig.text(0.01, 0.01, starts, fontsize=8, color="0.3", ha="left", va="bottom")
+    fig.tight_layout(rect=(0, 0.04, 1, 1))
     return _save(fig, path)
 
 
@@ -113,24 +121,31 @@ def plot_fixed_vs_adaptive(res: dict, path) -> Path:
         "fixed": ("fixed α, least-violation fallback", {"color": fixed, "ls": (0, (3, 3)), "lw": 1.6, "zorder": 4}),
     }
     dt = res["dt"]
+    # The two kinds of step overlap: one is a fill, the other a hatching, so that where both hold
+    # each still shows (two fills would blend into a third colour that no legend names).
+    raised = {"facecolor": MODE_COLOURS["adaptive"], "alpha": 0.25, "lw": 0}
+    empty = {"facecolor": "none", "edgecolor": "tab:red", "hatch": "///", "lw": 0, "alpha": 0.5}
     for ax in axs:
         for lo, hi in runs["adaptive"]["raised_intervals"]:
-            ax.axvspan((lo - 0.5) * dt, (hi + 0.5) * dt, color=MODE_COLOURS["adaptive"], alpha=0.25, lw=0)
+            ax.axvspan((lo - 0.5) * dt, (hi + 0.5) * dt, **raised)
         for lo, hi in runs["fixed_nominal"]["infeasible_intervals"]:
-            ax.axvspan((lo - 0.5) * dt, (hi + 0.5) * dt, color="tab:red", alpha=0.08, lw=0)
+            ax.axvspan((lo - 0.5) * dt, (hi + 0.5) * dt, **empty)
     for key, (label, style) in styles.items():
         r = runs[key]
         axs[0].plot(r["time"], r["distances"][:, 0], label=label, **style)
-        axs[1].plot(r["time"], r["alpha"], **style)
+        axs[1].plot(r["time"], r["alpha"], label=label, **style)
         axs[2].plot(r["time"], r["u"], **style)
     axs[1].plot(runs["adaptive"]["time"], runs["adaptive"]["alpha_min"], color="k", lw=0.8, ls="--", zorder=5, label="α* (smallest feasible α)")
     axs[0].axhline(res["r_safe"], color="k", ls="--", lw=1, label="$R_{safe}$")
-    fi = runs["fixed_nominal"]["infeasible_intervals"]
-    ri = runs["adaptive"]["raised_intervals"]
-    axs[0].set(ylabel="distance [m]", ylim=(0, 40),
-               title=f"fixed α infeasible at steps {', '.join(f'{a}–{b}' for a, b in fi)}; adaptive α raised at steps {', '.join(f'{a}–{b}' for a, b in ri)}")
-    bands = [Patch(color=MODE_COLOURS["adaptive"], alpha=0.25, lw=0, label="adaptive α raised above ᾱ"),
-             Patch(color="tab:red", alpha=0.08, lw=0, label="fixed-α constraint set empty")]
+
+    def seconds(intervals) -> str:
+        return ", ".join(f"{a * dt:.1f}–{b * dt:.1f} s" for a, b in intervals)
+
+    top_d = 1.05 * max(float(np.max(runs[k]["distances"][:, 0])) for k in styles)
+    axs[0].set(ylabel="distance [m]", ylim=(0, top_d),
+               title=f"fixed α infeasible at {seconds(runs['fixed_nominal']['infeasible_intervals'])}; "
+                     f"adaptive α raised at {seconds(runs['adaptive']['raised_intervals'])}")
+    bands = [Patch(**raised, label="adaptive α raised above ᾱ"), Patch(**empty, label="fixed-α constraint set empty")]
     handles, _ = axs[0].get_legend_handles_labels()
     axs[0].legend(handles=handles + bands, fontsize=8, loc="upper right")
     top = max(2.0, 1.3 * max(r["max_alpha"] for r in runs.values()))
