@@ -38,7 +38,7 @@ import safemerge as sm
 import safemerge.sb3
 from safemerge import _core
 from safemerge._preflight import PREFLIGHT_ERRORS, refuse_overwrite
-from safemerge.cli import HelpFormatter
+from safemerge.cli import HelpFormatter, positive_int
 
 if not __package__:  # run as a file (python training/train.py): import `training` from the repository root
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -259,14 +259,6 @@ def train(
     config_path = out / "config.json"
     config_path.write_text(json.dumps(config, indent=2))
     return {"model": str(model_path), "config": str(config_path), "tb": tb, "name": config["name"], "final_ep_cost": config["final_ep_cost"], **timings}
-
-
-def positive_int(text: str) -> int:
-    """An argparse type: an int >= 1."""
-    n = int(text)
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"expected an int >= 1, got {n}")
-    return n
 
 
 def format_timings(t: dict) -> str:

@@ -20,6 +20,7 @@ from gymnasium.error import ResetNeeded
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from ._config import check_keywords
 from .envs import SafeMergeEnv, SafeMergeVectorEnv, _add_masks, _seed_from, _vector_reset_arguments
 
 # Observation and action uids of a world (the server's `world.rs`): the first six observations,
@@ -66,9 +67,10 @@ def _pack_doubles(t, values: np.ndarray) -> None:
 def world_settings(num_envs: int, scenario: Any = "random", max_episode_steps: Optional[int] = None, **keywords: Any) -> dict:
     """The create_world settings (name -> value) of the in-process env's arguments. None keeps a
     default; `reward={...}` becomes `reward.<weight>` settings; a scenario is an embedded name or
-    TOML text (the server reads no files)."""
+    TOML text (the server reads no files), and a dict is sent as the TOML text of the scenario the
+    core reads from it (the fields it leaves out at their built-in defaults, as in-process)."""
     if isinstance(scenario, dict):
-        raise ValueError("invalid value for `scenario`: a dict (a remote world takes an embedded scenario name or TOML text)")
+        scenario = scenario_toml(scenario)
     settings = {"num_envs": int(num_envs), "scenario": scenario}
     if max_episode_steps is not None:
         settings["max_episode_steps"] = int(max_episode_steps)
@@ -82,6 +84,14 @@ def world_settings(num_envs: int, scenario: Any = "random", max_episode_steps: O
         else:
             settings[k] = v
     return settings
+
+
+def scenario_toml(scenario: dict) -> str:
+    """A scenario dict as the TOML text of the whole scenario the core parses from it; a bad
+    dict raises `ValueError` naming the field (`scenario.<field>`), as in-process."""
+    from ._core import Simulator
+
+    return Simulator(scenario).scenario_toml()
 
 
 class _World:
@@ -164,6 +174,7 @@ class RemoteVectorEnv(VectorEnv):
             raise ValueError(f"invalid value for `render_mode`: {render_mode!r} (a remote env does not render)")
         if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"invalid value for `num_envs`: {num_envs!r} (expected an int >= 1)")
+        check_keywords(keywords, ("num_envs", "scenario", "render_mode", "max_episode_steps", "server", "connect_timeout"))
         self._world = _World(server, world_settings(num_envs, scenario, max_episode_steps, **keywords), connect_timeout)
         self.num_envs = int(num_envs)
         self.render_mode = None
@@ -214,6 +225,7 @@ class RemoteEnv(gym.Env):
                  connect_timeout: float = 10.0, **keywords: Any):
         if render_mode is not None:
             raise ValueError(f"invalid value for `render_mode`: {render_mode!r} (a remote env does not render)")
+        check_keywords(keywords, ("scenario", "render_mode", "server", "connect_timeout"))
         settings = {**world_settings(1, scenario, **keywords), "time_limit": False}
         self._world = _World(server, settings, connect_timeout)
         n_act = self._world.action_shape[1]
@@ -234,6 +246,12 @@ class RemoteEnv(gym.Env):
         return obs[0], {}
 
     def step(self, action):
+        # After an episode's end the in-process env steps on in the ended episode; this one asks
+        # for reset() instead, on purpose. The server's world is a batch env that autoresets
+        # (NEXT_STEP, dm_env's sequences: the step after a LAST one starts a new sequence), so a
+        # step here would silently return the first step of a new episode from a fresh start, not
+        # the ended episode going on. Gymnasium leaves stepping past an end undefined; an error is
+        # the answer that cannot be mistaken for the in-process one.
         if self._needs_reset:
             raise ResetNeeded("Cannot call env.step() before calling env.reset() (also after an episode's end)")
         a = np.asarray(action, dtype=np.float64).reshape(1, -1)
