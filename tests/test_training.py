@@ -26,15 +26,25 @@ def test_main_job_quick(tmp_path):
     rows = json.loads((tmp_path / "eval" / "eval.json").read_text())
     cell = {(r["policy"], r["filter"]): r for r in rows}
     policies = {r["policy"] for r in rows}
-    assert policies == {"random", "constant", "gap", "ppo_adaptive", "ppo_none"}
+    assert policies == {"random", "constant", "gap", "ppo_adaptive", "ppo_none", "ppo_lag_none"}
     for policy in policies:
         assert cell[(policy, "backup")]["collision_rate"] == 0.0, policy
     assert cell[("random", "none")]["collision_rate"] > 0.0
-    for run in ("ppo_adaptive", "ppo_none"):
-        t = json.loads((tmp_path / run / "config.json").read_text())["timings"]
+    for run in ("ppo_adaptive", "ppo_none", "ppo_lag_none"):
+        config = json.loads((tmp_path / run / "config.json").read_text())
+        t = config["timings"]
         assert 0.0 < t["env_s"] < t["wall_s"] and t["learn_s"] > 0.0  # both parts measured
         assert (tmp_path / run / "model.zip").exists()
-    assert (tmp_path / "eval" / "bars.png").exists() and (tmp_path / "eval" / "example.png").exists()
+        # The curve: a row per rollout, in order, with the episodes that ended in it.
+        steps = [r["timesteps"] for r in config["curve"]]
+        assert steps == sorted(steps) and steps[-1] == config["num_timesteps"]
+        assert ("lambda" in config["curve"][-1]) == (run == "ppo_lag_none")
+    lag = json.loads((tmp_path / "ppo_lag_none" / "config.json").read_text())
+    assert lag["cost_limit"] > 0 and lag["final_lambda"] >= 0.0 and lag["final_ep_cost"] >= 0.0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert set(summary["versions"]) >= {"torch", "stable_baselines3", "gymnasium", "numpy"} and summary["cpu"]
+    for png in ("eval/bars.png", "eval/example.png", "curves.png"):
+        assert (tmp_path / png).stat().st_size > 0, png
 
 
 def test_a_models_training_keywords_carry_into_evaluation(tmp_path, training_on_path):
@@ -58,6 +68,8 @@ def test_a_models_training_keywords_carry_into_evaluation(tmp_path, training_on_
     [
         ("training.train", ["--timesteps", "0"]),
         ("training.train", ["--n-envs", "-1"]),
+        ("training.train", ["--algo", "ppo", "--cost-limit", "1"]),
+        ("training.train", ["--algo", "sac", "--lambda-lr", "0.1"]),
         ("training.evaluate", ["--episodes", "0"]),
         ("training.evaluate", ["--policies"]),
         ("training.evaluate", ["--models", "nowhere/model.zip", "--policies"]),
@@ -153,7 +165,7 @@ def test_main_job_quick_has_its_own_folder(training_on_path, monkeypatch):
     main_job.main([])
     main_job.main(["--quick", "--out", "elsewhere", "--threads", "2"])
     assert [s[0] for s in seen] == ["runs/main-quick", "runs/main", "elsewhere"]
-    assert seen[0][1][:2] == (4096, 20) and seen[1][1][:2] == (200_000, 500)
+    assert seen[0][1][:2] == (4096, 20) and seen[1][1][:2] == (1_000_000, 500)
     assert [s[2]["threads"] for s in seen] == [1, 1, 2]
 
 

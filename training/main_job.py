@@ -1,4 +1,4 @@
-"""The project's main job (2 CPU cores, a few minutes): train PPO behind the adaptive filter, PPO
+"""The project's main job (2 CPU cores, about 6 minutes): train PPO behind the adaptive filter, PPO
 without a filter as the contrast, and PPO-Lagrangian without a filter (the constrained-RL
 baseline, cost limit COST_LIMIT of training/train.py); evaluate all three and the baselines
 under every filter mode.
@@ -22,6 +22,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 if not __package__:  # run as a file (python training/main_job.py): import `training` from the repository root
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -29,10 +31,13 @@ from safemerge._preflight import PREFLIGHT_ERRORS, refuse_overwrite
 from safemerge.cli import HelpFormatter
 from training.evaluate import EVAL_SEED, evaluate, format_table, output_files
 from training.policies import BASELINES
-from training.train import COST_LIMIT, THREADS, format_timings, positive_int, run_files, train, versions
+from training.train import COST_LIMIT, FINAL_ROLLOUTS, THREADS, format_timings, positive_int, run_files, train, versions
 
 # The training runs: (algorithm, filter), each into OUT/<algorithm>_<filter>.
 RUNS = (("ppo", "adaptive"), ("ppo", "none"), ("ppo_lag", "none"))
+# Steps per run, the same for every run: PPO-Lagrangian needs about this many to bring its
+# episode cost down to the limit (at 200,000 it is still at 2-3 against 1; docs/experiments.md §8).
+TIMESTEPS = 1_000_000
 
 
 def cpu_model() -> str:
@@ -46,6 +51,15 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
+def rolling_mean(y: np.ndarray, weights: np.ndarray, n: int) -> np.ndarray:
+    """At each row, the weighted mean of y over the last n rows (this one included)."""
+    wy = np.concatenate([[0.0], np.cumsum(y * weights)])
+    w = np.concatenate([[0.0], np.cumsum(weights)])
+    i = np.arange(1, len(y) + 1)
+    j = np.maximum(i - n, 0)
+    return (wy[i] - wy[j]) / (w[i] - w[j])
+
+
 def plot_curves(configs: dict[str, dict], path: Path, cost_limit: float) -> None:
     """Return and episode cost against training steps, a line per run (its config.json curve)."""
     import matplotlib
@@ -54,21 +68,26 @@ def plot_curves(configs: dict[str, dict], path: Path, cost_limit: float) -> None
     import matplotlib.pyplot as plt
 
     fig, (ax_r, ax_c) = plt.subplots(1, 2, figsize=(10, 3.6), layout="constrained")
-    for name, cfg in configs.items():
+    for (name, cfg), colour in zip(configs.items(), plt.rcParams["axes.prop_cycle"].by_key()["color"]):
         rows = [r for r in cfg["curve"] if r["episodes"]]
-        steps = [r["timesteps"] for r in rows]
-        ax_r.plot(steps, [r["ep_return"] for r in rows], label=name, lw=1)
-        ax_c.plot(steps, [r["ep_cost"] for r in rows], label=name, lw=1)
-    ax_c.axhline(cost_limit, color="k", ls="--", lw=0.8, label=f"cost limit {cost_limit:g}")
-    ax_r.set(xlabel="training steps", ylabel="episode return", title="return (episodes ended per rollout)")
-    ax_c.set(xlabel="training steps", ylabel="episode cost (steps below R_safe)", title="cost (as trained: behind its filter)")
+        steps = np.array([r["timesteps"] for r in rows])
+        episodes = np.array([r["episodes"] for r in rows], dtype=float)
+        for ax, key in ((ax_r, "ep_return"), (ax_c, "ep_cost")):
+            y = np.array([r[key] for r in rows])
+            ax.plot(steps, y, color=colour, lw=0.5, alpha=0.3)
+            ax.plot(steps, rolling_mean(y, episodes, FINAL_ROLLOUTS), color=colour, lw=1.5, label=name)
+    ax_c.axhline(cost_limit, color="k", ls="--", lw=0.8, label=f"ppo_lag's cost limit {cost_limit:g}")
+    ax_r.set(xlabel="training steps", ylabel="episode return", title="return")
+    ax_c.set(xlabel="training steps", ylabel="episode cost (steps below R_safe)", title="cost, as trained (ppo_adaptive behind its filter)")
+    ax_r.legend(fontsize=8, loc="lower right")
     ax_c.legend(fontsize=8)
+    fig.suptitle(f"training curves: per rollout (faint) and over the last {FINAL_ROLLOUTS} rollouts' episodes", fontsize=10)
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
 def run(
-    out: str | Path = "runs/main", timesteps: int = 200_000, episodes: int = 500, seed: int = 0, progress_bar: bool = True,
+    out: str | Path = "runs/main", timesteps: int = TIMESTEPS, episodes: int = 500, seed: int = 0, progress_bar: bool = True,
     threads: int = THREADS, force: bool = False,
 ) -> dict:
     """Train, evaluate, write everything under `out`; returns the summary (also in summary.json).
@@ -112,7 +131,7 @@ def run(
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     p.add_argument("--quick", action="store_true", help="smoke version: 4096 timesteps, 20 episodes, into runs/main-quick")
-    p.add_argument("--timesteps", type=positive_int, default=None, help="per training run (default: 200000, 4096 with --quick)")
+    p.add_argument("--timesteps", type=positive_int, default=None, help=f"per training run (default: {TIMESTEPS}, 4096 with --quick)")
     p.add_argument("--episodes", type=positive_int, default=None, help="per evaluation cell (default: 500, 20 with --quick)")
     p.add_argument("--seed", type=int, default=0, help="training seed; the evaluation starts from seed + 10000")
     p.add_argument("--threads", type=positive_int, default=THREADS, help="torch CPU threads of the training runs")
@@ -120,7 +139,7 @@ def main(argv=None) -> int:
     p.add_argument("--out", default=None, help="results folder (default: runs/main, runs/main-quick with --quick)")
     p.add_argument("--force", action="store_true", help="overwrite an earlier run's files in --out")
     args = p.parse_args(argv)
-    timesteps = args.timesteps if args.timesteps is not None else (4096 if args.quick else 200_000)
+    timesteps = args.timesteps if args.timesteps is not None else (4096 if args.quick else TIMESTEPS)
     episodes = args.episodes if args.episodes is not None else (20 if args.quick else 500)
     out = args.out if args.out is not None else ("runs/main-quick" if args.quick else "runs/main")
     try:

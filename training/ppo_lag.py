@@ -42,7 +42,7 @@ class Lagrange:
         for name, v in (("cost_limit", cost_limit), ("lambda_lr", lr), ("lambda_init", init)):
             if not np.isfinite(v) or v < 0:
                 raise ValueError(f"invalid {name} {v!r} (expected a finite number >= 0)")
-        self.cost_limit = float(cost_limit)
+        self.cost_limit, self.lr = float(cost_limit), float(lr)
         self._lam = th.nn.Parameter(th.tensor(float(init)))
         self._opt = th.optim.Adam([self._lam], lr=lr)
 

@@ -43,7 +43,7 @@ from safemerge.cli import HelpFormatter, positive_int
 if not __package__:  # run as a file (python training/train.py): import `training` from the repository root
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from training.ppo_lag import PPOLagrangian
+from training.ppo_lag import LAMBDA_LR, PPOLagrangian
 
 ALGOS = {"ppo": PPO, "ppo_lag": PPOLagrangian, "sac": SAC}
 # PPO-Lagrangian's default limit on the mean episode cost (steps below R_safe per episode). PPO
@@ -183,10 +183,12 @@ def train(
     verbose: int = 0,
     force: bool = False,
     cost_limit: Optional[float] = None,
+    lambda_lr: Optional[float] = None,
 ) -> dict:
     """Train one model; returns its paths and the wall-time split (also stored in config.json).
-    `cost_limit`: PPO-Lagrangian's limit on the mean episode cost (default COST_LIMIT; only
-    with algo "ppo_lag"). Raises FileExistsError before any work if `out` holds an earlier run,
+    `cost_limit`, `lambda_lr`: PPO-Lagrangian's limit on the mean episode cost (default
+    COST_LIMIT) and its multiplier's learning rate (default training.ppo_lag.LAMBDA_LR); only
+    with algo "ppo_lag". Raises FileExistsError before any work if `out` holds an earlier run,
     unless `force`."""
     if algo not in ALGOS:
         raise ValueError(f"invalid algo {algo!r} (expected one of {sorted(ALGOS)})")
@@ -194,8 +196,10 @@ def train(
         cost_limit = COST_LIMIT if cost_limit is None else float(cost_limit)
         if not (np.isfinite(cost_limit) and cost_limit >= 0):
             raise ValueError(f"invalid cost_limit {cost_limit!r} (expected a finite number >= 0)")
-    elif cost_limit is not None:
-        raise ValueError(f"cost_limit {cost_limit!r} applies to algo 'ppo_lag' only, not {algo!r}")
+    else:
+        for name, v in (("cost_limit", cost_limit), ("lambda_lr", lambda_lr)):
+            if v is not None:
+                raise ValueError(f"{name} {v!r} applies to algo 'ppo_lag' only, not {algo!r}")
     out = Path(out)
     refuse_overwrite(run_files(out), force)
     out.mkdir(parents=True, exist_ok=True)
@@ -219,6 +223,8 @@ def train(
         hyper["batch_size"] = min(hyper["batch_size"], hyper["n_steps"] * n_envs)
     if algo == "ppo_lag":
         hyper["cost_limit"] = cost_limit
+        if lambda_lr is not None:
+            hyper["lambda_lr"] = lambda_lr
     model = ALGOS[algo]("MlpPolicy", venv, seed=seed, device="cpu", tensorboard_log=tb, verbose=verbose, **hyper)
     if tb is None:
         # Without TensorBoard, SB3 would create an empty log folder in the system temp dir per run.
@@ -255,6 +261,7 @@ def train(
     }
     if algo == "ppo_lag":
         config["cost_limit"] = cost_limit
+        config["lambda_lr"] = model.lagrange.lr
         config["final_lambda"] = model.lagrange.value
     config_path = out / "config.json"
     config_path.write_text(json.dumps(config, indent=2))
@@ -273,6 +280,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     p.add_argument("--algo", default="ppo", choices=sorted(ALGOS), help="SB3 algorithm (ppo_lag: PPO-Lagrangian, training/ppo_lag.py)")
     p.add_argument("--cost-limit", type=float, default=None, help=f"ppo_lag only: the limit on the mean episode cost (default: {COST_LIMIT:g})")
+    p.add_argument("--lambda-lr", type=float, default=None, help=f"ppo_lag only: the learning rate of the multiplier (default: {LAMBDA_LR:g})")
     p.add_argument("--filter", default="adaptive", choices=_core.FILTER_MODES, help="the env's filter mode")
     p.add_argument("--alpha", type=float, default=None, help="nominal alpha_bar (default: the scenario's)")
     p.add_argument("--action", default="accel", choices=_core.ACTION_MODES, help="accel: the agent sets u_bar; accel_alpha: u_bar and alpha_bar")
@@ -285,13 +293,14 @@ def main(argv=None) -> int:
     p.add_argument("--out", default="runs/train", help="run folder: model.zip, config.json, tb/")
     p.add_argument("--force", action="store_true", help="overwrite an earlier run in --out")
     args = p.parse_args(argv)
-    if args.cost_limit is not None and args.algo != "ppo_lag":
-        p.error(f"--cost-limit applies to --algo ppo_lag only, not {args.algo!r}")
+    for flag, v in (("--cost-limit", args.cost_limit), ("--lambda-lr", args.lambda_lr)):
+        if v is not None and args.algo != "ppo_lag":
+            p.error(f"{flag} applies to --algo ppo_lag only, not {args.algo!r}")
     try:
         result = train(
             args.algo, args.filter, args.alpha, args.action, args.timesteps, args.n_envs, args.seed, args.out,
             progress_bar=not args.no_progress, threads=args.threads, verbose=args.verbose, force=args.force,
-            cost_limit=args.cost_limit,
+            cost_limit=args.cost_limit, lambda_lr=args.lambda_lr,
         )
     except PREFLIGHT_ERRORS as e:
         p.exit(2, f"{p.prog}: error: {e}\n")
