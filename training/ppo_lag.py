@@ -91,7 +91,10 @@ class CostActorCriticPolicy(ActorCriticPolicy):
 
     def _build(self, lr_schedule) -> None:
         super()._build(lr_schedule)
-        sizes = [self.features_dim, *self.net_arch_vf(), 1]
+        # The value net's hidden sizes (net_arch is a list shared by both nets, or a dict).
+        arch = self.net_arch
+        hidden = arch.get("vf", []) if isinstance(arch, dict) else arch
+        sizes = [self.features_dim, *hidden, 1]
         layers: list[th.nn.Module] = []
         for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
             layers.append(th.nn.Linear(a, b))
@@ -99,10 +102,6 @@ class CostActorCriticPolicy(ActorCriticPolicy):
                 layers.append(self.activation_fn())
         self.cost_net = th.nn.Sequential(*layers)
         self.cost_optimizer = self.optimizer_class(self.cost_net.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
-
-    def net_arch_vf(self) -> list[int]:
-        arch = self.net_arch
-        return list(arch.get("vf", [64, 64]) if isinstance(arch, dict) else arch)
 
     def predict_cost_values(self, obs) -> th.Tensor:
         features = super(ActorCriticPolicy, self).extract_features(obs, self.vf_features_extractor)
