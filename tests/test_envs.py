@@ -106,7 +106,7 @@ def _first_episode_collisions(filter_mode, n, seed=0):
 def test_random_policy_is_safe_with_backup_filter_and_collides_without():
     # 2000 starts of seeds 0 + i, every one with a way out (the start rule). The look-ahead
     # keeps it; the one-step CBF loses the squeezes among them; without a filter a random
-    # policy collides often (README, "Training and evaluation").
+    # policy collides often (README, "Headline results").
     n = 2000
     assert _first_episode_collisions("backup", n) == 0
     assert _first_episode_collisions("adaptive", n) > 0

@@ -109,7 +109,7 @@ def test_each_step_of_a_chunked_episode_is_counted_once():
 
 
 def test_the_safety_metrics_need_only_the_info_keys_the_bench_trims_to():
-    # `safemerge.bench`'s DICTINFO_KEYS (and the README's advice for env_config) claim that these
+    # `safemerge.bench`'s DICTINFO_KEYS (and docs/ray.md's advice for env_config) claim that these
     # four keys are all SafetyMetrics reads: an episode whose infos hold only them is measured.
     from ray.rllib.env.single_agent_episode import SingleAgentEpisode
 

@@ -53,7 +53,7 @@ COST_LIMIT = 1.0
 FINAL_ROLLOUTS = 10
 # torch CPU threads. One is the fastest for this small MLP, and by far once anything else runs:
 # PPO at 2,100-4,400 steps/s with 1 thread, 130-210 with 2, on 2 cores that other jobs shared
-# (README, "Training and evaluation").
+# (docs/training.md, "The main job's table: how it was measured").
 THREADS = 1
 # Sized for 2 CPU cores and about a minute per 100k steps.
 HYPERPARAMS = {

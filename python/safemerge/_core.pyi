@@ -269,7 +269,7 @@ def trace(
     holds placeholders (ū and the filter's numbers NaN, `feasible` True, the flags False)."""
     ...
 
-# The dm_env_rpc server (rust/server; README, "Server")
+# The dm_env_rpc server (rust/server; docs/server.md)
 def serve(
     host: str = "127.0.0.1",
     port: int = 50051,

@@ -1,7 +1,7 @@
 """`safemerge serve --bench`: the server's step round trip and throughput over loopback, beside
 the in-process vector env and a minimal pure-Python dm_env_rpc server that only echoes a step
 response of the same size. Every row is measured in each round, rounds interleaved; the table
-gives medians over rounds and the ratios of the goals (the README's "Server" section).
+gives medians over rounds and the ratios of the goals (BENCHMARKS.md, "Server"; the server itself: docs/server.md).
 
 Also the helpers that start a server process (the tests use them) and the echo server itself
 (`python -m safemerge.bench_server --echo FILE`)."""

@@ -39,9 +39,9 @@ _DOC = """
     adaptive filter. Even in the default range the one-step CBF (`fixed`, `paper`, `adaptive`) is
     not collision-free: squeezes between a ramp vehicle coming from behind and a slower lead
     vehicle collide whatever the policy does. `filter="backup"` looks ahead and keeps a way out
-    (the README's "Training and evaluation" section gives the measured rates and the command
-    behind them; docs/design.md, "Look-ahead", the rule). Finite values outside [-1, 1] are
-    clipped; NaN or inf raise `ValueError` and leave the env unchanged. An action is what the
+    (the README's "Headline results" give the measured rates and the command behind them,
+    docs/training.md how they were measured; docs/design.md, "Look-ahead", the rule). Finite
+    values outside [-1, 1] are clipped; NaN or inf raise `ValueError` and leave the env unchanged. An action is what the
     `Box` holds: an array-like of shape `(1,)` (or `(2,)`), a list or tuple cast as `Box.contains`
     casts it; a 0-d scalar, shape `(1, 1)` or another length raises `ValueError` naming the
     shape, and leaves the env unchanged.
@@ -105,7 +105,7 @@ _DOC = """
     * `others_acc_bounds`: `filter="backup"`'s envelope [lo, hi] (m/s^2, lo <= 0 <= hi) of the
       humans' accelerations; each human's own bounds (its driver model's) are clipped into it.
     * `scenario`: an embedded name, a path to a TOML file, or a dict. A dict is a whole scenario
-      (the schema in the README): the fields it leaves out take the built-in defaults, not those
+      (the schema in docs/env.md): the fields it leaves out take the built-in defaults, not those
       of the id's scenario.
     * `action`: {action_modes}.
     * `render_mode`: "rgb_array" or "human" (the vector env: "rgb_array").
@@ -194,7 +194,7 @@ def _doc() -> str:
         lead_gap=_range(rnd["lead_gap"]), lead_v=_range(rnd["lead_v"]), max_tries=rnd["max_tries"],
         n_merging=f"{rnd['n_merging'][0]} to {rnd['n_merging'][1]}",
         signature=signature,
-        filter_item=_wrap(f'* `filter`: {_names(_core.FILTER_MODES)} (default "{f["mode"]}"; what each does: the README, "The filter alone").', "    ", "      "),
+        filter_item=_wrap(f'* `filter`: {_names(_core.FILTER_MODES)} (default "{f["mode"]}"; what each does: docs/env.md, "The filter alone").', "    ", "      "),
         chance_modes=_names(_core.CHANCE_MODES), action_modes=_names(_core.ACTION_MODES),
         info_keys=_wrap(", ".join(f"`{k}`" for k in _core.INFO_KEYS) + "."),
     )

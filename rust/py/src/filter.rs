@@ -16,7 +16,7 @@ use smc::{AccBounds, Agent, Ids, Mat2, Value, Vec2};
 /// One filter call's result: the applied action, the α used, the decision's flags, and the
 /// per-vehicle terms of the constraints A_m·a ≤ α·h_m − T_m (arrays of shape (M,), in the order
 /// of `others_pos`). Fields a filter rule adds to its decision are attributes too: `backup`,
-/// `backup_accepted`, `backup_min_distance` (mode "backup"; see the README), `cost_nominal`.
+/// `backup_accepted`, `backup_min_distance` (mode "backup"; see docs/env.md, "The filter alone"), `cost_nominal`.
 #[pyclass(module = "safemerge._core", name = "FilterResult", frozen)]
 pub struct FilterResult {
     /// The applied acceleration (float; a (2,) array for the planar form).

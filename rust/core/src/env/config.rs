@@ -27,7 +27,7 @@ impl ActionMode {
     }
 }
 
-/// Reward weights; every term is documented in the env docstring and README.
+/// Reward weights; every term is documented in the env docstring and docs/env.md.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RewardConfig {
