@@ -3,10 +3,11 @@
 //! monotone feasibility, each step checked exactly by [`qp::planar_feasible`]. Speed limits are
 //! not applied (they are defined along a lane). Not a hot path.
 
+use super::call::PlanarStep;
 use super::cbf::{Agent, Vec2};
 use super::config::{FilterMode, InfeasibleMode};
 use super::qp::{self, QpOutcome, QpProblem};
-use super::safety::{PlanarStep, SafetyFilter};
+use super::safety::SafetyFilter;
 use crate::error::{Error, Result};
 use crate::names::one_of;
 

@@ -6,6 +6,7 @@ pub mod road;
 pub mod rollout;
 pub mod scenario;
 pub mod sim;
+pub mod traffic;
 pub mod vehicle;
 
 pub use road::{Lane, Road};

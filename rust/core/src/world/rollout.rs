@@ -1,7 +1,11 @@
 //! A recorded rollout: what [`Simulator::rollout`], the recorded study runs and the replayed
 //! validity trials return, one type with one dict conversion in the bindings.
+//!
+//! `Simulator::rollout` is defined here rather than in `sim.rs`, so that the simulator does not
+//! import the rollout that records it (this file builds on `sim.rs`, not the other way round).
 
 use super::sim::{Simulator, StepRecord};
+use crate::error::Error;
 use crate::filter::FilterStep;
 
 /// How a rollout runs.
@@ -126,5 +130,28 @@ impl Rollout {
     /// The filter's decisions, row by row (row 0: the start's placeholders).
     pub fn filter(&self) -> impl Iterator<Item = &FilterStep> + '_ {
         self.records.iter().map(|r| &r.filter)
+    }
+}
+
+impl Simulator {
+    /// Runs up to `cfg.steps` steps with ū from `policy` (called with the simulator before each
+    /// step) and records them; stops at the first error the policy returns or a bad action, and
+    /// where `cfg` says.
+    pub fn rollout<E: From<Error>>(
+        &mut self,
+        mut policy: impl FnMut(&Simulator) -> std::result::Result<f64, E>,
+        cfg: &RolloutConfig,
+    ) -> std::result::Result<Rollout, E> {
+        let mut tr = Rollout::start(self, cfg.steps);
+        for _ in 0..cfg.steps {
+            let u = policy(self)?;
+            let rec = self.step(u, cfg.alpha_nominal)?;
+            tr.push(self, &rec);
+            if (cfg.stop_at_end && self.finished(&rec)) || (cfg.stop_at_collision && rec.collision)
+            {
+                break;
+            }
+        }
+        Ok(tr)
     }
 }

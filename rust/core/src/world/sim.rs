@@ -8,7 +8,6 @@ use serde::{Deserialize, Serialize};
 
 use super::driver::DriverKind;
 use super::road::Road;
-use super::rollout::{Rollout, RolloutConfig};
 use super::scenario::{Scenario, VehicleConfig};
 use super::vehicle::Vehicle;
 use crate::error::{check_finite, Error, Result};
@@ -475,27 +474,6 @@ impl Simulator {
     /// Whether a step ended the episode: a collision, or the ego past `road.merge_end`.
     pub fn finished(&self, rec: &StepRecord) -> bool {
         rec.collision || rec.ego_s >= self.scenario.road.merge_end
-    }
-
-    /// Runs up to `cfg.steps` steps with ū from `policy` (called with the simulator before each
-    /// step) and records them; stops at the first error the policy returns or a bad action, and
-    /// where `cfg` says.
-    pub fn rollout<E: From<Error>>(
-        &mut self,
-        mut policy: impl FnMut(&Simulator) -> std::result::Result<f64, E>,
-        cfg: &RolloutConfig,
-    ) -> std::result::Result<Rollout, E> {
-        let mut tr = Rollout::start(self, cfg.steps);
-        for _ in 0..cfg.steps {
-            let u = policy(self)?;
-            let rec = self.step(u, cfg.alpha_nominal)?;
-            tr.push(self, &rec);
-            if (cfg.stop_at_end && self.finished(&rec)) || (cfg.stop_at_collision && rec.collision)
-            {
-                break;
-            }
-        }
-        Ok(tr)
     }
 
     /// The scenario's own constant ū (`ego.u_nominal`), the default planner of rollouts.

@@ -2,7 +2,7 @@
 //! vehicles together, α = max(ᾱ, α*).
 
 use super::{Context, Rule};
-use crate::filter::safety::FilterStep;
+use crate::filter::call::FilterStep;
 
 #[derive(Debug, Clone, Copy, Default, serde::Serialize, serde::Deserialize)]
 pub struct Adaptive;

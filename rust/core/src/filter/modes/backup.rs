@@ -4,8 +4,9 @@
 //! check and the decision are in `filter/lookahead/`).
 
 use super::{Adaptive, Context, Rule};
-use crate::filter::lookahead::{self, Lookahead};
-use crate::filter::safety::{lookahead_check, predict, FilterStep};
+use crate::filter::call::{FilterInput, FilterStep};
+use crate::filter::config::FilterConfig;
+use crate::filter::lookahead::{self, AccBounds, Lookahead, Prediction, Response, Track};
 
 #[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
 pub struct Backup {
@@ -43,7 +44,59 @@ impl Rule for Backup {
         self.look.reset();
     }
 
-    fn state_fits(&self, cfg: &crate::filter::FilterConfig) -> bool {
+    fn state_fits(&self, cfg: &FilterConfig) -> bool {
         self.look.commit_within(cfg.backup_steps())
     }
+}
+
+// How the look-ahead sees a call: here, with the rule that decides with it; the filter's
+// `backup_exists` (the randomized scenarios' start rule) asks the same.
+
+/// The look-ahead's check of a configuration.
+pub(crate) fn lookahead_check(cfg: &FilterConfig) -> lookahead::Check {
+    lookahead::Check {
+        limits: lookahead::Limits {
+            dt: cfg.dt,
+            u_min: cfg.u_min,
+            u_max: cfg.u_max,
+            v_min: cfg.v_min,
+            v_max: cfg.v_max,
+        },
+        r_safe: cfg.r_safe,
+        margin: cfg.backup_margin,
+    }
+}
+
+/// The look-ahead's prediction of an input under `cfg` (`z` = Φ⁻¹(η)): every other vehicle's
+/// track into `pred`, and the scene of the ego among them.
+pub(crate) fn predict<'a>(
+    inp: &FilterInput<'a>,
+    cfg: &FilterConfig,
+    z: f64,
+    pred: &'a mut Prediction,
+) -> lookahead::Scene<'a> {
+    let tracks = &mut pred.tracks;
+    let ego = inp.ego_route();
+    let response = Response {
+        steps: cfg.response_steps(),
+        brake: cfg.response_brake,
+    };
+    tracks.clear();
+    tracks.extend(inp.others.iter().enumerate().map(|(i, m)| {
+        let route = inp.other_route(i);
+        let bounds = inp.others_bounds.and_then(|b| b.get(i).copied()).map_or(
+            AccBounds::new(cfg.others_acc_bounds[0], cfg.others_acc_bounds[1]),
+            |b| b.clipped(cfg.others_acc_bounds),
+        );
+        Track::new(
+            route,
+            m.vel.norm(),
+            bounds,
+            lookahead::role(&ego, &route),
+            lookahead::spread(z, cfg.dt, &(inp.ego.noise_cov + m.noise_cov)),
+            cfg.dt * (inp.ego.noise_mean - m.noise_mean).norm(),
+            &response,
+        )
+    }));
+    pred.scene(ego, inp.ego.vel.dot(&inp.dir), inp.others_id, cfg.dt)
 }

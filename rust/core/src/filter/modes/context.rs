@@ -1,11 +1,11 @@
 //! What every rule gets: the [`Context`] (what the filter computed at the state, and helpers),
 //! and the [`Rule`] trait.
 
+use crate::filter::call::{FilterInput, FilterStep};
 use crate::filter::cbf::{pair_term, Agent, PairTerm, Vec2};
 use crate::filter::config::{FilterConfig, InfeasibleMode};
 use crate::filter::qp::{self, Interval};
 use crate::filter::route::Route;
-use crate::filter::safety::{FilterInput, FilterStep};
 
 /// A filter rule: decides the step from the context. A rule may hold state (it lives as long
 /// as its filter; [`Rule::reset`] starts an episode) and may call another rule (construct it,

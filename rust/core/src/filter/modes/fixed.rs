@@ -1,7 +1,7 @@
 //! Mode `fixed`: the traditional CBF-QP with α = ᾱ.
 
 use super::{Context, Rule};
-use crate::filter::safety::FilterStep;
+use crate::filter::call::FilterStep;
 
 #[derive(Debug, Clone, Copy, Default, serde::Serialize, serde::Deserialize)]
 pub struct Fixed;

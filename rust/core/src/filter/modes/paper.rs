@@ -3,7 +3,7 @@
 //! predicts the next state and keeps its α_feasible for the next step.
 
 use super::{Context, Rule};
-use crate::filter::safety::FilterStep;
+use crate::filter::call::FilterStep;
 
 #[derive(Debug, Clone, Copy, serde::Serialize, serde::Deserialize)]
 pub struct Paper {

@@ -22,21 +22,26 @@
 //! pair (exact, not a linearization). Over a window, the union bound gives at least
 //! 1 − N·M·(1 − η) for the whole plan; the filter re-plans every step, so what matters in practice
 //! is the next few steps, and the Monte Carlo test measures the horizon-wide frequency.
+//!
+//! Files: this one holds what the checks share (the limits, the window, the score, the tally);
+//! [`check`] the entry points, which dispatch to the scene's check, `constant` (every other
+//! vehicle at constant speed) or `spans`; `ego` the ego's profile in closed form; `contingency`
+//! the check that braking keeps the ego behind the vehicles ahead.
 
+mod check;
 mod constant;
 mod contingency;
 mod ego;
 mod spans;
 
+pub use check::{check_plan, score_plan};
 pub use constant::tail_min_distance;
 pub use contingency::{contingency_bound, contingency_holds};
 pub use spans::tail_min_span_distance;
 
 use super::prediction::{Scene, Span, Track};
 use crate::filter::route::Route;
-use constant::check_constant;
 use ego::EgoProfile;
-use spans::check_spans;
 
 /// The ego's acceleration and speed limits (the filter's configuration).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -120,36 +125,6 @@ impl Window {
     }
 }
 
-/// Checks the plan "apply `u` now, then `target` as fast as the bounds allow" over `window`.
-/// `u` must lie within the bounds at the current speed. Stops at the first violation.
-pub fn check_plan(
-    chk: &Check,
-    scene: &Scene<'_>,
-    u: f64,
-    target: f64,
-    window: Window,
-    scratch: &mut Scratch,
-) -> PlanCheck {
-    check_scene(chk, scene, u, target, window, scratch, Until::Violation).0
-}
-
-/// The check of the scene's kind: every other vehicle at constant speed, or spans.
-fn check_scene(
-    chk: &Check,
-    scene: &Scene<'_>,
-    u: f64,
-    target: f64,
-    window: Window,
-    scratch: &mut Scratch,
-    until: Until<'_>,
-) -> (PlanCheck, Score) {
-    if scene.constant {
-        check_constant(chk, scene, u, target, window, scratch, until)
-    } else {
-        check_spans(chk, scene, u, target, window, scratch, until)
-    }
-}
-
 /// How close a plan comes to being valid over its whole window, each part the smallest
 /// clearance (distance minus the required one, m) plus [`LEAD_CREDIT`] times how far ahead it
 /// is (s): to the vehicles whose safety the ego owes (ahead on its path, beside it, and behind
@@ -186,23 +161,6 @@ impl Score {
         let key = |s: &Score| (s.ahead.min(0.0), s.behind.min(0.0), s.clearance);
         key(self).partial_cmp(&key(other)) == Some(std::cmp::Ordering::Greater)
     }
-}
-
-/// The [`Score`] of a plan over its whole window (not stopped at the first violation), and the
-/// smallest predicted distance along it; None as soon as it cannot be better than `rival`.
-pub fn score_plan(
-    chk: &Check,
-    scene: &Scene<'_>,
-    u: f64,
-    target: f64,
-    window: Window,
-    scratch: &mut Scratch,
-    rival: Option<&Score>,
-) -> Option<(Score, f64)> {
-    let (pc, score) = check_scene(chk, scene, u, target, window, scratch, Until::End(rival));
-    rival
-        .is_none_or(|r| score.better_than(r))
-        .then_some((score, pc.min_distance))
 }
 
 /// How far a check goes.
