@@ -41,85 +41,145 @@ crate::names::named_enum! {
     }
 }
 
-/// The filter's parameters (SI units). Defaults are the paper's validity-test values.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct FilterConfig {
+/// A setting's type as it is given in a [`FilterOverrides`]: a number or a pair as it is, a
+/// name-valued setting as its name (so that a bad value is reported with its field name).
+pub trait Setting: Sized {
+    type Given;
+    fn from_given(given: &Self::Given) -> Result<Self>;
+    /// The finiteness check of `validate`, for a number (the other kinds have checks of their
+    /// own).
+    fn check_finite(&self, _name: &str) -> Result<()> {
+        Ok(())
+    }
+}
+
+impl Setting for f64 {
+    type Given = f64;
+    fn from_given(given: &f64) -> Result<f64> {
+        Ok(*given)
+    }
+    fn check_finite(&self, name: &str) -> Result<()> {
+        check_finite(name, *self)
+    }
+}
+
+impl Setting for [f64; 2] {
+    type Given = [f64; 2];
+    fn from_given(given: &[f64; 2]) -> Result<[f64; 2]> {
+        Ok(*given)
+    }
+}
+
+macro_rules! named_settings {
+    ($($t:ty),*) => {$(
+        impl Setting for $t {
+            type Given = String;
+            fn from_given(given: &String) -> Result<$t> {
+                <$t>::parse(given)
+            }
+        }
+    )*};
+}
+named_settings!(FilterMode, ChanceMode, InfeasibleMode);
+
+/// Generates, from the one list of settings below: [`FilterConfig`] with its `Default`, the
+/// names in order (`FilterConfig::FIELDS`), the finiteness checks of `validate`, and
+/// [`FilterOverrides`] with its `apply`. A new setting is one line in the list (and its checks
+/// in `validate`); the Python `SafetyFilter(...)` signature is written out in the bindings
+/// (PyO3 wants it literally), and `tests/test_filter_api.py` fails when it differs from this
+/// list.
+macro_rules! filter_settings {
+    ( $( $(#[$meta:meta])* $name:ident : $ty:ty = $default:expr ),+ $(,)? ) => {
+        /// The filter's parameters (SI units). Defaults are the paper's validity-test values.
+        #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+        #[serde(deny_unknown_fields, default)]
+        pub struct FilterConfig {
+            $( $(#[$meta])* pub $name: $ty, )+
+        }
+
+        impl Default for FilterConfig {
+            fn default() -> Self {
+                FilterConfig { $( $name: $default, )+ }
+            }
+        }
+
+        impl FilterConfig {
+            /// The settings' names, in the order of the list (and of the Python signature).
+            pub const FIELDS: &'static [&'static str] = &[$( stringify!($name) ),+];
+
+            /// Every number finite, in the order of the list.
+            fn check_numbers(&self) -> Result<()> {
+                $( Setting::check_finite(&self.$name, stringify!($name))?; )+
+                Ok(())
+            }
+        }
+
+        /// Partial filter settings layered over a scenario's (e.g. from `gymnasium.make`
+        /// keywords). Enums are strings here so that a bad value is reported with its field name.
+        #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+        #[serde(deny_unknown_fields)]
+        pub struct FilterOverrides {
+            $(
+                #[serde(skip_serializing_if = "Option::is_none")]
+                pub $name: Option<<$ty as Setting>::Given>,
+            )+
+        }
+
+        impl FilterOverrides {
+            /// `base` with every given field replaced (a name parsed, in the order of the list),
+            /// validated.
+            pub fn apply(&self, base: FilterConfig) -> Result<FilterConfig> {
+                let mut c = base;
+                $(
+                    if let Some(x) = &self.$name {
+                        c.$name = <$ty as Setting>::from_given(x)?;
+                    }
+                )+
+                c.validate()?;
+                Ok(c)
+            }
+        }
+    };
+}
+
+filter_settings! {
     /// Minimum allowed centre distance R_safe (m).
-    pub r_safe: f64,
+    r_safe: f64 = 8.0,
     /// Confidence level η ∈ (0, 1).
-    pub eta: f64,
+    eta: f64 = 0.99,
     /// Time step Δt (s).
-    pub dt: f64,
+    dt: f64 = 0.1,
     /// Acceleration bounds U_min < U_max (m/s²).
-    pub u_min: f64,
-    pub u_max: f64,
+    u_min: f64 = -5.0,
+    u_max: f64 = 3.0,
     /// Nominal CBF parameter ᾱ ≥ 0 (1/s).
-    pub alpha: f64,
-    pub mode: FilterMode,
-    pub chance: ChanceMode,
+    alpha: f64 = 1.0,
+    mode: FilterMode = FilterMode::Adaptive,
+    chance: ChanceMode = ChanceMode::Exact,
     /// Speed limits kept over the step: v + a·Δt ∈ [v_min, v_max] (m/s).
-    pub v_min: f64,
-    pub v_max: f64,
+    v_min: f64 = 0.0,
+    v_max: f64 = 40.0,
     /// What is applied when the constraint set at α is empty (`least_violation`, `nominal`).
-    pub infeasible: InfeasibleMode,
+    infeasible: InfeasibleMode = InfeasibleMode::LeastViolation,
     /// Mode `backup`, and the randomized scenarios' start rule: how far a backup maneuver must
     /// stay valid (s) and the constant part of its distance margin (m).
-    pub backup_horizon: f64,
-    pub backup_margin: f64,
+    backup_horizon: f64 = 12.0,
+    backup_margin: f64 = 0.5,
     /// Mode `backup`: the envelope [lo, hi] (m/s², lo ≤ 0 ≤ hi) of the other vehicles'
     /// accelerations the look-ahead assumes. A vehicle the call gives no bounds for may
     /// accelerate anywhere in it; bounds given per vehicle (the simulator's drivers, or the
     /// standalone call's `others_acc_bounds`) are clipped into it.
-    pub others_acc_bounds: [f64; 2],
+    others_acc_bounds: [f64; 2] = [-8.0, 0.0],
     /// Mode `backup`: a vehicle behind the ego on its path responds within `response_time` (s)
     /// by braking at least `response_brake` (m/s², positive), the responsibility rule of RSS.
-    pub response_time: f64,
-    pub response_brake: f64,
-}
-
-impl Default for FilterConfig {
-    fn default() -> Self {
-        FilterConfig {
-            r_safe: 8.0,
-            eta: 0.99,
-            dt: 0.1,
-            u_min: -5.0,
-            u_max: 3.0,
-            alpha: 1.0,
-            mode: FilterMode::Adaptive,
-            chance: ChanceMode::Exact,
-            v_min: 0.0,
-            v_max: 40.0,
-            infeasible: InfeasibleMode::LeastViolation,
-            backup_horizon: 12.0,
-            backup_margin: 0.5,
-            others_acc_bounds: [-8.0, 0.0],
-            response_time: 1.0,
-            response_brake: 4.0,
-        }
-    }
+    response_time: f64 = 1.0,
+    response_brake: f64 = 4.0,
 }
 
 impl FilterConfig {
     /// Checks every field; the error names the first bad one.
     pub fn validate(&self) -> Result<()> {
-        for (name, x) in [
-            ("r_safe", self.r_safe),
-            ("eta", self.eta),
-            ("dt", self.dt),
-            ("u_min", self.u_min),
-            ("u_max", self.u_max),
-            ("alpha", self.alpha),
-            ("v_min", self.v_min),
-            ("v_max", self.v_max),
-            ("backup_horizon", self.backup_horizon),
-            ("backup_margin", self.backup_margin),
-            ("response_time", self.response_time),
-            ("response_brake", self.response_brake),
-        ] {
-            check_finite(name, x)?;
-        }
+        self.check_numbers()?;
         if self.r_safe <= 0.0 {
             return Err(Error::param("r_safe", self.r_safe, "r_safe > 0"));
         }
@@ -203,82 +263,5 @@ impl FilterConfig {
         let lo = ((self.v_min - v) / self.dt).max(self.u_min).min(self.u_max);
         let hi = ((self.v_max - v) / self.dt).max(self.u_min).min(self.u_max);
         (lo, hi)
-    }
-}
-
-/// Partial filter settings layered over a scenario's (e.g. from `gymnasium.make` keywords).
-/// Enums are strings here so that a bad value is reported with its field name.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct FilterOverrides {
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub r_safe: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub eta: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub dt: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub u_min: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub u_max: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub alpha: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub mode: Option<String>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub chance: Option<String>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub v_min: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub v_max: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub infeasible: Option<String>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub backup_horizon: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub backup_margin: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub others_acc_bounds: Option<[f64; 2]>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub response_time: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub response_brake: Option<f64>,
-}
-
-impl FilterOverrides {
-    /// `base` with every given field replaced, validated.
-    pub fn apply(&self, base: FilterConfig) -> Result<FilterConfig> {
-        let mut c = base;
-        let set = |dst: &mut f64, src: Option<f64>| {
-            if let Some(x) = src {
-                *dst = x;
-            }
-        };
-        set(&mut c.r_safe, self.r_safe);
-        set(&mut c.eta, self.eta);
-        set(&mut c.dt, self.dt);
-        set(&mut c.u_min, self.u_min);
-        set(&mut c.u_max, self.u_max);
-        set(&mut c.alpha, self.alpha);
-        set(&mut c.v_min, self.v_min);
-        set(&mut c.v_max, self.v_max);
-        set(&mut c.backup_horizon, self.backup_horizon);
-        set(&mut c.backup_margin, self.backup_margin);
-        set(&mut c.response_time, self.response_time);
-        set(&mut c.response_brake, self.response_brake);
-        if let Some(b) = self.others_acc_bounds {
-            c.others_acc_bounds = b;
-        }
-        if let Some(m) = &self.mode {
-            c.mode = FilterMode::parse(m)?;
-        }
-        if let Some(k) = &self.chance {
-            c.chance = ChanceMode::parse(k)?;
-        }
-        if let Some(k) = &self.infeasible {
-            c.infeasible = InfeasibleMode::parse(k)?;
-        }
-        c.validate()?;
-        Ok(c)
     }
 }
