@@ -64,7 +64,7 @@ pub struct Decision {
     /// The action to apply.
     pub u: f64,
     /// The maneuver of the applied plan (None: no plan to report, as with no other vehicle).
-    pub backup: Option<Maneuver>,
+    pub maneuver: Option<Maneuver>,
     /// The first stage (the action proposed to the look-ahead) passed it unchanged.
     pub accepted: bool,
     /// The applied plan is valid under the prediction, and braking from the next step keeps the
@@ -247,7 +247,7 @@ impl Lookahead {
         self.commit(b, window, scene);
         Decision {
             u: u0,
-            backup: Some(b),
+            maneuver: Some(b),
             accepted: true,
             valid: true,
             min_distance: pc.min_distance,
@@ -268,7 +268,7 @@ impl Lookahead {
         self.commit(b, window, scene);
         Decision {
             u,
-            backup: Some(b),
+            maneuver: Some(b),
             accepted: false,
             valid,
             min_distance,
@@ -367,7 +367,7 @@ impl Lookahead {
                 self.commit = None;
                 Decision {
                     u: u0,
-                    backup: None,
+                    maneuver: None,
                     accepted: false,
                     valid: false,
                     min_distance: f64::INFINITY,

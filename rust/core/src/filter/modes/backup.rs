@@ -33,7 +33,7 @@ impl Rule for Backup {
             u: d.u,
             active: d.u != ctx.clipped(),
             feasible: d.valid,
-            backup: d.backup.map_or(0, |b| b.code()),
+            backup: d.maneuver.map_or(0, |b| b.code()),
             backup_accepted: d.accepted,
             backup_min_distance: d.min_distance,
             ..first
