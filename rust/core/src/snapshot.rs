@@ -7,6 +7,13 @@
 //! state and the episode's progress are part of the state; scratch buffers and derived values
 //! (distances, the road, k·Φ⁻¹(η)) are rebuilt. A state that does not decode, or decodes to values
 //! that fail the configuration checks, is an [`Error`], never a panic.
+//!
+//! This file is the format (the envelope, its version, the errors); what each value's state holds
+//! is written beside the value, as a private `…State` struct its `#[serde(into, try_from)]`
+//! names (`FilterState` in filter/safety.rs, `SimState` in world/sim.rs, `EnvState` in
+//! env/merge.rs). They stay there on purpose: the conversions read and check the value's
+//! private fields, and here they would make this file import the filter, the world and the env
+//! while those name their state structs from here, a circle (tests/rust_module_cycles.py).
 
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};

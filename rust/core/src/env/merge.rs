@@ -71,7 +71,8 @@ thread_local! {
     static ORDER: std::cell::RefCell<Vec<usize>> = const { std::cell::RefCell::new(Vec::new()) };
 }
 
-/// What an env's saved state holds: every field, the configuration by value.
+/// What an env's saved state holds: every field, the configuration by value. Beside the env,
+/// not in `snapshot.rs`: it reads private fields (see `snapshot.rs`).
 #[derive(Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct EnvState {

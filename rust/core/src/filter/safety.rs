@@ -35,6 +35,7 @@ pub struct SafetyFilter {
 }
 
 /// What a filter's saved state holds: the rest is derived (k·Φ⁻¹(η)) or the last call's output.
+/// Beside the filter, not in `snapshot.rs`: it reads private fields (see `snapshot.rs`).
 #[derive(Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct FilterState {

@@ -125,6 +125,7 @@ pub struct Simulator {
 }
 
 /// What a simulator's saved state holds: the rest is derived (the road, the distances) or scratch.
+/// Beside the simulator, not in `snapshot.rs`: it reads private fields (see `snapshot.rs`).
 #[derive(Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct SimState {
