@@ -503,6 +503,17 @@ def test_render_fps_follows_the_scenarios_dt_in_every_env():
     assert gym.make("SafeMerge-v0").metadata["render_fps"] == 10
 
 
+def test_the_classes_render_fps_is_the_default_scenarios_step():
+    """Before an env exists (the registry, `make_env.metadata`), render_fps is 1 / dt of the
+    default scenario: from the one formula, not a number written twice."""
+    from safemerge.envs import SafeMergeEnv, SafeMergeVectorEnv, fps_of_dt
+
+    dt = sm._core.load_scenario("default")["filter"]["dt"]
+    for cls in (SafeMergeEnv, SafeMergeVectorEnv):
+        assert cls.metadata["render_fps"] == fps_of_dt(dt) == round(1 / dt)
+    assert (fps_of_dt(0.04), fps_of_dt(0.1), fps_of_dt(0.3), fps_of_dt(5.0)) == (25, 10, 3, 1)
+
+
 def test_interactive_env_reports_the_kind_of_every_collision():
     """SafeMerge-Interactive-v0 without a filter at full throttle runs into its humans; every
     info names the kind of its collision by COLLISION_KINDS (0: none), and the kinds are

@@ -200,9 +200,20 @@ def _doc() -> str:
 _DOC = _doc()
 
 
+def fps_of_dt(dt: float) -> int:
+    """One frame per step, played at real time: 1 / dt (s), rounded (at least 1). The one
+    formula of every env's `render_fps`."""
+    return max(1, round(1.0 / dt))
+
+
 def render_fps(core) -> int:
-    """One frame per step, played at real time: 1 / dt of the core env's scenario."""
-    return round(1.0 / core.filter_config["dt"])
+    """The `render_fps` of a core env (or batch): 1 / dt of its scenario's step."""
+    return fps_of_dt(core.filter_config["dt"])
+
+
+# The classes' metadata, read before an env exists (the registry, `make_env.metadata`): the
+# default scenario's step. An instance's metadata has its own scenario's (`render_fps(core)`).
+DEFAULT_RENDER_FPS = fps_of_dt(_core.load_scenario("default")["filter"]["dt"])
 
 
 def _add_masks(info: dict, mask_keys: Sequence[str], was_reset: np.ndarray) -> dict:
@@ -252,7 +263,7 @@ def _vector_reset_arguments(env: VectorEnv, seed, options: Optional[dict]):
 class SafeMergeEnv(gym.Env):
     __doc__ = "Ramp merging behind a probabilistic CBF safety filter." + _DOC
 
-    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": DEFAULT_RENDER_FPS}
 
     def __init__(self, scenario: Union[str, dict, Any] = "random", render_mode: Optional[str] = None, **keywords: Any):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -324,7 +335,7 @@ class SafeMergeEnv(gym.Env):
 class SafeMergeVectorEnv(VectorEnv):
     __doc__ = "N SafeMerge envs stepped together in Rust." + _DOC
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 10, "autoreset_mode": AutoresetMode.NEXT_STEP}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": DEFAULT_RENDER_FPS, "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(
         self,
