@@ -59,15 +59,11 @@ def test_the_defaults_shown_are_the_defaults_used():
     sig = inspect.signature(sm.SafetyFilter)
     shown = {k: p.default for k, p in sig.parameters.items()}
     assert shown == sm.SafetyFilter().config
-    assert inspect.signature(sm.Simulator).parameters["seed"].default == 0
-    a = sm.Simulator("default").rollout(0.0, 5)
-    b = sm.Simulator("default", seed=0).rollout(0.0, 5)
-    assert (a["ego_s"] == b["ego_s"]).all()
-    assert inspect.signature(sm.MergeEnv).parameters["seed"].default == 0
-    np_ = pytest.importorskip("numpy")
-    np_.testing.assert_array_equal(sm.MergeEnv("random").reset(), sm.MergeEnv("random", seed=0).reset())
+    # seed=None: fresh entropy (tests/test_sim.py checks that two such objects differ).
+    assert inspect.signature(sm.Simulator).parameters["seed"].default is None
+    assert inspect.signature(sm.MergeEnv).parameters["seed"].default is None
     p = inspect.signature(sm.BatchEnv).parameters
-    assert p["seed"].default == 0 and p["autoreset"].default == "next_step"
+    assert p["seed"].default is None and p["autoreset"].default == "next_step"
     p = inspect.signature(_core.validity_study).parameters
     assert (p["seed"].default, p["chunk"].default, p["alpha_range"].default) == (0, 500, (0.1, 1.0))
     p = inspect.signature(_core.trace).parameters

@@ -160,6 +160,29 @@ def test_a_refused_call_leaves_the_rules_state():
     assert (a.u, a.alpha, a.alpha_min) == (b.u, b.alpha, b.alpha_min) and a.alpha > 0.5
 
 
+def test_the_signature_lists_the_cores_settings_in_their_order():
+    """`SafetyFilter(...)`'s signature is written out in the bindings (PyO3 wants it literally);
+    the settings are one list in the core (`filter_settings!` in filter/config.rs), whose order
+    the config dict keeps: a setting added to one and not the other fails here."""
+    import inspect
+
+    sig = inspect.signature(sm.SafetyFilter)
+    assert list(sig.parameters) == list(sm.SafetyFilter().config)
+
+
+def test_filter_planar_takes_the_arguments_of_filter_but_the_1d_ones():
+    """The two calls share their extraction (`inputs` in rust/py/src/filter.rs); their parameter
+    lists are written out in each (PyO3), so they must agree here: the same names, order and
+    defaults, but `ego_dir` and the look-ahead's per-call inputs."""
+    import inspect
+
+    one = inspect.signature(sm.SafetyFilter.filter).parameters
+    planar = inspect.signature(sm.SafetyFilter.filter_planar).parameters
+    only_1d = ("ego_dir", "others_acc_bounds", "others_id")
+    assert list(planar) == [p for p in one if p not in only_1d]
+    assert all(planar[p].default == one[p].default and planar[p].kind == one[p].kind for p in planar)
+
+
 def test_config_is_a_property_with_the_constructors_arguments():
     flt = sm.SafetyFilter(r_safe=6.0, mode="backup", backup_margin=0.25)
     cfg = flt.config

@@ -135,14 +135,20 @@ def test_rollout_row_k_is_the_decision_taken_in_state_k():
     assert tr["u"].mean() == pytest.approx(np.mean([tr["u"][k] for k in range(30)]))
 
 
-def test_study_traces_keep_a_row_per_state():
-    """`_core.trace` keeps the recorded layout the experiments index by step (documented)."""
+def test_study_traces_are_the_simulators_rollout_without_a_placeholder_row():
+    """`_core.trace` and `validity_trial_trace` return `Simulator.rollout`'s dict: T + 1 rows of
+    states, T rows of decisions, no NaN row 0 (it once held placeholders)."""
     tr = sm._core.trace("default", u_nominal=0.5, steps=10, stop_at_collision=False)
-    assert all(col.shape[0] == 11 for col in tr.values())
-    assert np.isnan(tr["u"][0]) and np.all(np.isfinite(tr["u"][1:]))
-    ref = sm.Simulator("default", seed=0).rollout(0.5, 10)
-    np.testing.assert_array_equal(tr["u"][1:], ref["u"])
-    np.testing.assert_array_equal(tr["ego_s"], ref["ego_s"])
+    ref = sm.Simulator("default", seed=0).rollout(0.5, 10, stop_at_collision=False)
+    assert set(tr) == set(ref)
+    for key in ref:
+        np.testing.assert_array_equal(tr[key], ref[key], err_msg=key)
+    decisions = ("u_nominal", "u", "alpha", "alpha_min", "active", "feasible", "backup_min_distance")
+    assert all(tr[k].shape == (10,) for k in decisions) and tr["ego_s"].shape == (11,)
+    assert all(np.isfinite(tr[k]).all() for k in ("u_nominal", "u", "alpha", "alpha_min"))
+    assert tr["u"][0] == ref["u"][0] and tr["u"].mean() == pytest.approx(np.mean(ref["u"]))
+    replay = sm._core.validity_trial_trace("validity", 0)["trace"]
+    assert len(replay["u"]) == len(replay["time"]) - 1 and np.isfinite(replay["u"]).all()
 
 
 @pytest.mark.parametrize("value", [-1, 1.5, True, "3", 2**64])
@@ -178,3 +184,24 @@ def test_unsigned_arguments_take_numpy_ints_and_a_refused_steps_leaves_the_state
     assert sim.steps_done == 0
     tr = sim.rollout(0.0, np.int64(3))
     assert tr["u"].shape == (3,) and tr["ego_s"][0] == before["ego_s"]
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda **kw: sm.Simulator("random", **kw).rollout(0.0, 5)["positions"],
+        lambda **kw: sm._core.MergeEnv("random", **kw).reset(),
+        lambda **kw: sm._core.BatchEnv(2, "random", **kw).reset(),
+    ],
+    ids=["Simulator", "MergeEnv", "BatchEnv"],
+)
+def test_seed_none_draws_fresh_entropy_and_a_seed_reproduces(make):
+    """Gymnasium's convention: a constructor given no seed is seeded from the OS's entropy (two
+    such objects start apart, and apart from seed 0); an explicit seed reproduces exactly."""
+    assert np.array_equal(make(seed=7), make(seed=7))
+    assert not np.array_equal(make(seed=7), make(seed=8))
+    fresh = [make(), make(), make(seed=None)]
+    zero = make(seed=0)
+    for i, a in enumerate(fresh):
+        assert not np.array_equal(a, zero)
+        assert not any(np.array_equal(a, b) for b in fresh[i + 1 :])

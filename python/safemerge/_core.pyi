@@ -130,13 +130,15 @@ class SafetyFilter:
     def reset(self) -> None: ...
 
 class Simulator:
-    """The ramp-merging simulator. Copies (`copy.deepcopy`, `pickle`) hold the whole state, the
-    RNG stream included, and continue bit for bit as the original."""
+    """The ramp-merging simulator. `seed`: an int seeds the RNG stream (the same run every
+    time); None draws a fresh seed from the OS's entropy (Gymnasium's convention). Copies
+    (`copy.deepcopy`, `pickle`) hold the whole state, the RNG stream included, and continue bit
+    for bit as the original."""
 
     dt: float
     steps_done: int
     n_others: int
-    def __init__(self, scenario: Optional[Scenario] = None, filter: Optional[SafetyFilter] = None, seed: int = 0) -> None: ...
+    def __init__(self, scenario: Optional[Scenario] = None, filter: Optional[SafetyFilter] = None, seed: Optional[int] = None) -> None: ...
     def reset(self, seed: Optional[int] = None) -> dict[str, Any]: ...
     def step(self, u_nominal: float, alpha_nominal: Optional[float] = None) -> dict[str, Any]:
         """One step; the record: time, u_nominal, u, alpha, alpha_min, active, feasible,
@@ -163,8 +165,10 @@ class Simulator:
     def scenario_toml(self) -> str: ...
 
 class MergeEnv:
-    """One merging env (the core of `SafeMerge-v0`). Copies (`copy.deepcopy`, `pickle`) hold the
-    whole state, the RNG stream included, and continue bit for bit as the original."""
+    """One merging env (the core of `SafeMerge-v0`). `seed`: an int seeds the RNG stream (the
+    same run every time); None draws a fresh seed from the OS's entropy (Gymnasium's
+    convention). Copies (`copy.deepcopy`, `pickle`) hold the whole state, the RNG stream
+    included, and continue bit for bit as the original."""
 
     obs_dim: int
     action_dim: int
@@ -173,7 +177,7 @@ class MergeEnv:
     alpha_range: tuple[float, float]
     filter_config: dict[str, Any]
     """The filter settings in force, as a dict (a property, like `SafetyFilter.config`)."""
-    def __init__(self, scenario: Scenario, filter: Optional[dict] = None, env: Optional[dict] = None, seed: int = 0) -> None: ...
+    def __init__(self, scenario: Scenario, filter: Optional[dict] = None, env: Optional[dict] = None, seed: Optional[int] = None) -> None: ...
     def reset(self, seed: Optional[int] = None) -> npt.NDArray[np.float32]: ...
     def step(self, action: ArrayLike) -> tuple[npt.NDArray[np.float32], float, bool, bool, dict[str, Any]]:
         """`action`: an array-like of shape (action_dim,), as Gymnasium's `Box` holds it (a list
@@ -184,6 +188,9 @@ class MergeEnv:
     def state(self) -> dict[str, Any]: ...
 
 class BatchEnv:
+    """N envs stepped in one call; env i of a batch seeded s is `MergeEnv(..., seed=s + i)`, and
+    `seed=None` draws s from the OS's entropy (Gymnasium's convention)."""
+
     num_envs: int
     obs_dim: int
     action_dim: int
@@ -198,7 +205,7 @@ class BatchEnv:
         scenario: Scenario,
         filter: Optional[dict] = None,
         env: Optional[dict] = None,
-        seed: int = 0,
+        seed: Optional[int] = None,
         autoreset: str = "next_step",
         info_keys: Optional[Sequence[str]] = None,
     ) -> None: ...
@@ -262,9 +269,9 @@ def trace(
     stop_at_collision: bool = True,
 ) -> dict[str, npt.NDArray[Any]]:
     """`Simulator(scenario, seed=seed).rollout(u_nominal, steps, alpha_nominal, stop_at_end,
-    stop_at_collision)`, recorded for the experiments' step indexing: every column has a row per
-    state (T + 1); row k ≥ 1 of a decision column is the decision that led to state k, row 0
-    holds placeholders (ū and the filter's numbers NaN, `feasible` True, the flags False)."""
+    stop_at_collision)`, the same dict: the states have T + 1 rows (row 0 the start), the
+    decisions T rows (row k the decision taken in state k, which led to state k + 1); no
+    column holds a placeholder."""
     ...
 
 # The dm_env_rpc server (rust/server; README, "Server")

@@ -121,9 +121,10 @@ def plot_fixed_vs_adaptive(res: dict, path) -> Path:
     for key, (label, style) in styles.items():
         r = runs[key]
         axs[0].plot(r["time"], r["distances"][:, 0], label=label, **style)
-        axs[1].plot(r["time"], r["alpha"], **style)
-        axs[2].plot(r["time"], r["u"], **style)
-    axs[1].plot(runs["adaptive"]["time"], runs["adaptive"]["alpha_min"], color="k", lw=0.8, ls="--", zorder=5, label="α* (smallest feasible α)")
+        # A decision at the time of the state it led to (the steps of the bands).
+        axs[1].plot(r["time"][1:], r["alpha"], **style)
+        axs[2].plot(r["time"][1:], r["u"], **style)
+    axs[1].plot(runs["adaptive"]["time"][1:], runs["adaptive"]["alpha_min"], color="k", lw=0.8, ls="--", zorder=5, label="α* (smallest feasible α)")
     axs[0].axhline(res["r_safe"], color="k", ls="--", lw=1, label="$R_{safe}$")
     fi = runs["fixed_nominal"]["infeasible_intervals"]
     ri = runs["adaptive"]["raised_intervals"]
@@ -154,7 +155,7 @@ def plot_alpha(res: dict, key: str, path) -> Path:
         label = f"ᾱ = {a:g} (active from step {run['first_active']})"
         axs[0].plot(run["time"], run["distances"][:, 0], color=c, label=label)
         axs[1].plot(run["time"], run["ego_v"], color=c)
-        axs[2].plot(run["time"], run["u"], color=c)
+        axs[2].plot(run["time"][1:], run["u"], color=c)
         if run["first_active"] is not None:
             for ax in axs:
                 ax.axvline(run["time"][run["first_active"]], color=c, lw=0.6, ls=":")

@@ -45,24 +45,29 @@ def scenario(name: str, filter: Optional[dict] = None, random: Optional[dict] = 
     return s
 
 
-def _intervals(mask: np.ndarray) -> list:
-    """[(first, last)] index ranges where `mask` is true."""
+def _intervals(mask: np.ndarray, first: int = 0) -> list:
+    """[(first, last)] index ranges where `mask` is true, row i numbered `first + i`."""
     mask = np.asarray(mask, dtype=bool)
     out, start = [], None
     for i, m in enumerate(mask):
         if m and start is None:
             start = i
         elif not m and start is not None:
-            out.append((start, i - 1))
+            out.append((first + start, first + i - 1))
             start = None
     if start is not None:
-        out.append((start, len(mask) - 1))
+        out.append((first + start, first + len(mask) - 1))
     return out
 
 
-def _first(mask: np.ndarray) -> Optional[int]:
+def _first(mask: np.ndarray, first: int = 0) -> Optional[int]:
     idx = np.flatnonzero(mask)
-    return int(idx[0]) if len(idx) else None
+    return first + int(idx[0]) if len(idx) else None
+
+
+# A trace's decision row k is the decision taken in state k; the studies number it by the state it
+# led to, step k + 1 (the time axis of the figures, `time[1:]`).
+STEP = 1
 
 
 class _Progress:
@@ -235,7 +240,7 @@ def _run(tr: dict, alpha_bar: float) -> dict:
     d = tr["distances"]
     md = d.min(axis=1)
     feasible = tr["feasible"]
-    raised = np.nan_to_num(tr["alpha"], nan=alpha_bar) > alpha_bar * (1 + 1e-12) + 1e-12
+    raised = tr["alpha"] > alpha_bar * (1 + 1e-12) + 1e-12
     return {
         **tr,
         "min_distance": float(md.min()),
@@ -244,11 +249,11 @@ def _run(tr: dict, alpha_bar: float) -> dict:
         "first_violation": _first(tr["violation"]),
         "collision": bool(tr["collision"].any()),
         "infeasible_steps": int((~feasible).sum()),
-        "infeasible_intervals": _intervals(~feasible),
-        "raised_intervals": _intervals(raised),
-        "first_active": _first(tr["active"]),
+        "infeasible_intervals": _intervals(~feasible, STEP),
+        "raised_intervals": _intervals(raised, STEP),
+        "first_active": _first(tr["active"], STEP),
         "alpha_dt_steps": int(tr["alpha_dt_exceeds"].sum()),
-        "max_alpha": float(np.nanmax(tr["alpha"])) if len(tr["alpha"]) > 1 else float("nan"),
+        "max_alpha": float(np.max(tr["alpha"])) if len(tr["alpha"]) else float("nan"),
     }
 
 
@@ -265,7 +270,7 @@ def fixed_vs_adaptive(seed: int = 0, scenario_name: str = "fixed_vs_adaptive") -
     for key, mode, fallback in (("adaptive", "adaptive", "least_violation"), ("fixed_nominal", "fixed", "nominal"), ("fixed", "fixed", "least_violation")):
         s = scenario(scenario_name, filter={"mode": mode, "infeasible": fallback})
         runs[key] = _run(_core.trace(s, seed=seed), alpha_bar)
-    same = bool(np.allclose(runs["fixed"]["u"][1:], runs["adaptive"]["u"][1:], atol=1e-6))
+    same = bool(np.allclose(runs["fixed"]["u"], runs["adaptive"]["u"], atol=1e-6))
     return {"scenario": scenario_name, "alpha_bar": alpha_bar, "dt": base["filter"]["dt"], "r_safe": base["filter"]["r_safe"], "seed": seed, "runs": runs, "fixed_equals_adaptive": same}
 
 

@@ -5,7 +5,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyString, PyTuple};
 
 use crate::convert::{
-    batch_actions, bools, names, opt_unsigned, repr, seed_value, to_py, unsigned,
+    batch_actions, bools, names, opt_unsigned, repr, seed_or_entropy, seed_value, to_py, unsigned,
 };
 use crate::env::{env_parts, render_array};
 use crate::error::py_err;
@@ -15,8 +15,9 @@ use smc::env::{Column, ColumnKind, InfoKeys, InfoOut};
 
 /// N envs stepped in one call into the core, in parallel, with the GIL released (the core of
 /// the Gymnasium vector env and the SB3 VecEnv). Env i of a batch seeded with s is the single
-/// env `MergeEnv(..., seed=s + i)`. The arguments are `MergeEnv`'s, with `num_envs` and
-/// `autoreset` ("next_step", Gymnasium's default, or "same_step", SB3's).
+/// env `MergeEnv(..., seed=s + i)`; `seed=None` draws s from the OS's entropy. The arguments
+/// are `MergeEnv`'s, with `num_envs` and `autoreset` ("next_step", Gymnasium's default, or
+/// "same_step", SB3's).
 #[pyclass(module = "safemerge._core", name = "BatchEnv")]
 pub struct PyBatchEnv {
     inner: smc::BatchEnv,
@@ -69,7 +70,7 @@ impl PyBatchEnv {
     /// all of them).
     #[new]
     #[pyo3(signature = (num_envs, scenario, filter=None, env=None, seed=None, autoreset="next_step", info_keys=None),
-           text_signature = "(num_envs, scenario, filter=None, env=None, seed=0, autoreset='next_step', info_keys=None)")]
+           text_signature = "(num_envs, scenario, filter=None, env=None, seed=None, autoreset='next_step', info_keys=None)")]
     fn new(
         num_envs: &Bound<'_, PyAny>,
         scenario: &Bound<'_, PyAny>,
@@ -80,7 +81,7 @@ impl PyBatchEnv {
         info_keys: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let num_envs: usize = unsigned("num_envs", num_envs)?;
-        let seed = opt_unsigned("seed", seed)?.unwrap_or(0);
+        let seed = seed_or_entropy("seed", seed)?;
         let mode = smc::Autoreset::parse(autoreset).map_err(py_err)?;
         let keys = match info_keys {
             None => InfoKeys::all(),

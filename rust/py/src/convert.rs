@@ -8,6 +8,7 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::sync::GILOnceCell;
 use pyo3::types::{PyBool, PyBytes, PyDict, PyString, PyTuple};
+use pyo3::PyClass;
 use serde::de::DeserializeOwned;
 
 use crate::error::py_err;
@@ -113,6 +114,13 @@ pub fn opt_unsigned<T: TryFrom<u64>>(
 /// A seed ([`unsigned`]).
 pub fn seed_value(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<u64> {
     unsigned(name, obj)
+}
+
+/// A constructor's seed: an int ([`unsigned`]) as given, so that a seeded object reproduces
+/// bit for bit; None draws a fresh one from the OS's entropy, as Gymnasium and numpy read
+/// `seed=None` (two objects made without a seed are independent).
+pub fn seed_or_entropy(name: &str, obj: Option<&Bound<'_, PyAny>>) -> PyResult<u64> {
+    Ok(opt_unsigned(name, obj)?.unwrap_or_else(rand::random))
 }
 
 /// One env's action under Gymnasium's `Box` contract: an array-like of shape (d,) exactly (a
@@ -375,22 +383,65 @@ pub fn columns_dict_skipping<'py, T: Fields + Default>(
     Ok(d)
 }
 
-/// `__reduce__` of a class whose state the core saves: `(cls._from_state, (state bytes,))`, so
-/// that `pickle` stores the whole state ([`smc::snapshot`]) and `_from_state` restores it.
-pub fn reduce<'py, T: serde::Serialize>(
-    obj: &Bound<'py, PyAny>,
-    kind: &str,
-    value: &T,
-) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyBytes>,))> {
-    let bytes = smc::snapshot::save(kind, value).map_err(py_err)?;
+/// A class whose whole state is a core value the core saves ([`smc::snapshot`]): its copies
+/// (`copy.deepcopy`, `pickle`, `copy.copy`) are the one implementation of [`deep_copy`],
+/// [`reduce`] and [`from_state`]. Each class's `__deepcopy__`, `__reduce__` and `_from_state`
+/// are one-line calls of them: PyO3 wants every Python method written in the class's one
+/// `#[pymethods]` block, and does not expand a macro there.
+pub trait Saved: Sized + PyClass {
+    /// The core value that is the whole state.
+    type Core: Clone + serde::Serialize + DeserializeOwned;
+    /// The name the saved state carries (a `MergeEnv`'s bytes do not restore a `Simulator`).
+    const KIND: &'static str;
+    fn core(&self) -> &Self::Core;
+    fn from_core(core: Self::Core) -> Self;
+}
+
+/// `impl Saved for $class` of a class holding its core value in `inner`; `|$v| $make` builds the
+/// class from a core value (e.g. `|inner| PySimulator { inner }`).
+macro_rules! saved {
+    ($class:ty, $core:ty, $kind:literal, |$v:ident| $make:expr) => {
+        impl $crate::convert::Saved for $class {
+            type Core = $core;
+            const KIND: &'static str = $kind;
+            fn core(&self) -> &$core {
+                &self.inner
+            }
+            fn from_core($v: $core) -> Self {
+                $make
+            }
+        }
+    };
+}
+pub(crate) use saved;
+
+/// The return type of `__reduce__`: `(cls._from_state, (state bytes,))`.
+pub type Reduced<'py> = (Bound<'py, PyAny>, (Bound<'py, PyBytes>,));
+
+/// `__deepcopy__`: the core value cloned in Rust (faster than the pickle round trip of
+/// `__reduce__`, the same state).
+pub fn deep_copy<T: Saved>(obj: &T) -> T {
+    T::from_core(obj.core().clone())
+}
+
+/// `__reduce__`: `(cls._from_state, (state bytes,))`, so that `pickle` stores the whole state
+/// and `_from_state` ([`from_state`]) restores it.
+pub fn reduce<'py, T: Saved>(slf: &Bound<'py, T>) -> PyResult<Reduced<'py>> {
+    let bytes = smc::snapshot::save(T::KIND, slf.borrow().core()).map_err(py_err)?;
     Ok((
-        obj.get_type().getattr("_from_state")?,
-        (PyBytes::new(obj.py(), &bytes),),
+        slf.as_any().get_type().getattr("_from_state")?,
+        (PyBytes::new(slf.py(), &bytes),),
     ))
 }
 
+/// `_from_state`: the object [`reduce`] saved; a damaged or foreign state is a `ValueError`
+/// naming `state`.
+pub fn from_state<T: Saved>(state: &Bound<'_, PyAny>) -> PyResult<T> {
+    Ok(T::from_core(restore(T::KIND, state)?))
+}
+
 /// A value saved by [`reduce`]: a damaged or foreign state is a `ValueError` naming `state`.
-pub fn restore<T: DeserializeOwned>(kind: &str, state: &Bound<'_, PyAny>) -> PyResult<T> {
+fn restore<T: DeserializeOwned>(kind: &str, state: &Bound<'_, PyAny>) -> PyResult<T> {
     let bytes = state.downcast::<PyBytes>().map_err(|_| {
         py_err(Error::param(
             "state",

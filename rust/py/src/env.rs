@@ -3,10 +3,11 @@
 
 use numpy::{PyArray1, PyArrayMethods};
 use pyo3::prelude::*;
-use pyo3::types::{PyBytes, PyDict, PyTuple, PyType};
+use pyo3::types::{PyDict, PyTuple, PyType};
 
 use crate::convert::{
-    from_py, names, opt_unsigned, reduce, restore, scenario_from_py, to_py, FieldKeys,
+    deep_copy, from_py, from_state, names, opt_unsigned, reduce, saved, scenario_from_py,
+    seed_or_entropy, to_py, FieldKeys, Reduced,
 };
 use crate::error::py_err;
 use crate::sim::record_dict;
@@ -61,7 +62,9 @@ type EnvStep<'py> = (
 /// `scenario`: an embedded name, a path to a TOML file, or a dict. `filter`: a dict of filter
 /// overrides (mode, alpha, eta, r_safe, chance, ...) layered over the scenario's; `env`: a dict
 /// of EnvConfig fields (action, alpha_range, k_nearest, reward, time_limit);
-/// `configs_from_keywords` makes both from `gymnasium.make` keywords. Copies (`copy.deepcopy`,
+/// `configs_from_keywords` makes both from `gymnasium.make` keywords. `seed` seeds the RNG
+/// stream (an int: the same run every time; None: fresh entropy from the OS, Gymnasium's
+/// convention). Copies (`copy.deepcopy`,
 /// `pickle`) hold the whole state, the RNG stream included, and continue bit for bit as the
 /// original.
 #[pyclass(module = "safemerge._core", name = "MergeEnv")]
@@ -73,14 +76,14 @@ pub struct PyMergeEnv {
 #[pymethods]
 impl PyMergeEnv {
     #[new]
-    #[pyo3(signature = (scenario, filter=None, env=None, seed=None), text_signature = "(scenario, filter=None, env=None, seed=0)")]
+    #[pyo3(signature = (scenario, filter=None, env=None, seed=None), text_signature = "(scenario, filter=None, env=None, seed=None)")]
     fn new(
         scenario: &Bound<'_, PyAny>,
         filter: Option<&Bound<'_, PyAny>>,
         env: Option<&Bound<'_, PyAny>>,
         seed: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
-        let seed = opt_unsigned("seed", seed)?.unwrap_or(0);
+        let seed = seed_or_entropy("seed", seed)?;
         let (scn, cfg) = env_parts(scenario, filter, env)?;
         let inner = smc::MergeEnv::new(scn, cfg, seed).map_err(py_err)?;
         let obs = vec![0.0; inner.obs_dim()];
@@ -158,30 +161,28 @@ impl PyMergeEnv {
         to_py(py, self.inner.sim().filter().config())
     }
 
-    /// An independent copy (`copy.deepcopy`): the whole state (the RNG stream included),
-    /// cloned in Rust (faster than the pickle round trip of `__reduce__`, the same state).
+    /// An independent copy (`copy.deepcopy`): the whole state (the RNG stream included).
     #[pyo3(signature = (memo), text_signature = "($self, memo)")]
     fn __deepcopy__(&self, memo: &Bound<'_, PyAny>) -> Self {
         let _ = memo;
-        PyMergeEnv {
-            inner: self.inner.clone(),
-            obs: self.obs.clone(),
-        }
+        deep_copy(self)
     }
     /// The whole state (the RNG stream included) for `pickle` and `copy.copy`.
-    fn __reduce__<'py>(
-        slf: &Bound<'py, Self>,
-    ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyBytes>,))> {
-        reduce(slf.as_any(), "MergeEnv", &slf.borrow().inner)
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Reduced<'py>> {
+        reduce(slf)
     }
     /// An env from the state `pickle` saved (`__reduce__`); a damaged state raises ValueError.
     #[classmethod]
     fn _from_state(_cls: &Bound<'_, PyType>, state: &Bound<'_, PyAny>) -> PyResult<Self> {
-        let inner: smc::MergeEnv = restore("MergeEnv", state)?;
-        let obs = vec![0.0; inner.obs_dim()];
-        Ok(PyMergeEnv { inner, obs })
+        from_state(state)
     }
 }
+
+// `obs` is the scratch of the next step or reset (each writes all of it before it is read).
+saved!(PyMergeEnv, smc::MergeEnv, "MergeEnv", |inner| {
+    let obs = vec![0.0; inner.obs_dim()];
+    PyMergeEnv { inner, obs }
+});
 
 /// The keywords of `gymnasium.make("SafeMerge-v0", ...)` but `scenario` and `render_mode`
 /// (`FILTER_KEYWORDS` and `ENV_KEYWORDS`), as the (filter, env) dicts that `MergeEnv` and

@@ -3,9 +3,12 @@
 use numpy::PyArray1;
 use pyo3::exceptions::PyAttributeError;
 use pyo3::prelude::*;
-use pyo3::types::{PyBytes, PyType};
+use pyo3::types::PyType;
 
-use crate::convert::{ints, mat2, mats2, names, reduce, restore, rows2, to_py, value, vec2};
+use crate::convert::{
+    deep_copy, from_state, ints, mat2, mats2, names, reduce, rows2, saved, to_py, value, vec2,
+    Reduced,
+};
 use crate::error::py_err;
 use safemerge_core as smc;
 use smc::filter::{
@@ -137,7 +140,10 @@ pub struct PySafetyFilter {
 }
 
 /// A call's inputs: the agents (with their optional noise and accelerations) and the checked ᾱ;
-/// the one extraction of `filter` and `filter_planar`.
+/// the one extraction of `filter` and `filter_planar`. Their parameter lists stay written out in
+/// each method, and each hands its arguments here by name: PyO3 takes a method's parameters
+/// from its own signature (no struct of keyword arguments, no macro expanded inside the one
+/// `#[pymethods]` block). `tests/test_filter_api.py` checks that the two lists agree.
 #[allow(clippy::too_many_arguments)]
 fn inputs(
     ego_pos: &Bound<'_, PyAny>,
@@ -215,6 +221,9 @@ impl PySafetyFilter {
                 Vec2::new(lo, hi)
             }
         };
+        // The signature above and this literal are the bindings' copy of the core's one list
+        // of settings (`filter_settings!`): a setting missing here does not compile, and
+        // `tests/test_filter_api.py` fails when the signature's names or order differ.
         let cfg = smc::FilterConfig {
             r_safe,
             eta,
@@ -393,29 +402,26 @@ impl PySafetyFilter {
         )
     }
 
-    /// An independent copy (`copy.deepcopy`): the configuration and the rule's state,
-    /// cloned in Rust (faster than the pickle round trip of `__reduce__`, the same state).
+    /// An independent copy (`copy.deepcopy`): the configuration and the rule's state.
     #[pyo3(signature = (memo), text_signature = "($self, memo)")]
     fn __deepcopy__(&self, memo: &Bound<'_, PyAny>) -> Self {
         let _ = memo;
-        PySafetyFilter {
-            inner: self.inner.clone(),
-        }
+        deep_copy(self)
     }
     /// The configuration and the rule's state, for `pickle` and `copy.copy`.
-    fn __reduce__<'py>(
-        slf: &Bound<'py, Self>,
-    ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyBytes>,))> {
-        reduce(slf.as_any(), "SafetyFilter", &slf.borrow().inner)
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Reduced<'py>> {
+        reduce(slf)
     }
     /// A filter from the state `pickle` saved (`__reduce__`); a damaged state raises ValueError.
     #[classmethod]
     fn _from_state(_cls: &Bound<'_, PyType>, state: &Bound<'_, PyAny>) -> PyResult<Self> {
-        Ok(PySafetyFilter {
-            inner: restore("SafetyFilter", state)?,
-        })
+        from_state(state)
     }
 }
+
+saved!(PySafetyFilter, smc::SafetyFilter, "SafetyFilter", |inner| {
+    PySafetyFilter { inner }
+});
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PySafetyFilter>()?;

@@ -2,11 +2,11 @@
 
 use numpy::{PyArray1, PyArrayMethods};
 use pyo3::prelude::*;
-use pyo3::types::{PyBytes, PyDict, PyString};
+use pyo3::types::{PyDict, PyString};
 
 use crate::convert::{
-    columns_dict_skipping, fields_dict, opt_unsigned, reduce, repr, restore, scenario_from_py,
-    to_py,
+    columns_dict_skipping, deep_copy, fields_dict, from_state, opt_unsigned, reduce, repr, saved,
+    scenario_from_py, seed_or_entropy, to_py, Reduced,
 };
 use crate::error::{py_err, CallbackErr};
 use crate::filter::PySafetyFilter;
@@ -18,7 +18,8 @@ use smc::{Error, Rollout, RolloutConfig, Simulator, StepRecord};
 ///
 /// `scenario`: an embedded name (`scenario_names()`), a path to a TOML file, or a dict; None is
 /// "default". `filter` (a SafetyFilter) replaces the scenario's filter settings. `seed` seeds the
-/// simulator's RNG stream. Copies (`copy.deepcopy`, `pickle`) hold the whole state, the stream
+/// simulator's RNG stream (an int: the same run every time; None: fresh entropy from the OS,
+/// Gymnasium's convention). Copies (`copy.deepcopy`, `pickle`) hold the whole state, the stream
 /// included, and continue bit for bit as the original.
 #[pyclass(module = "safemerge._core", name = "Simulator")]
 pub struct PySimulator {
@@ -49,26 +50,13 @@ pub fn record_dict<'py>(
     Ok(d)
 }
 
-/// How a rollout's decision columns (ū and the filter's fields) line up with its states.
-#[derive(Clone, Copy, PartialEq)]
-pub enum Rows {
-    /// T rows, row k the decision taken in state k (`Simulator.rollout`).
-    Decisions,
-    /// T + 1 rows like the states, row 0 placeholders (the experiments' recorded traces).
-    States,
-}
-
 /// A rollout of T steps as a dict of arrays: the step records' state fields as (T + 1,)
-/// columns, their decision fields as `rows` says, `positions` and `velocities`
-/// (T + 1, 1 + M, 2), `others_s`, `others_v`, `distances` and `h` (T + 1, M).
-pub fn rollout_dict<'py>(
-    py: Python<'py>,
-    tr: &Rollout,
-    rows: Rows,
-) -> PyResult<Bound<'py, PyDict>> {
-    let d = columns_dict_skipping(py, &tr.records, |name| {
-        rows == Rows::Decisions && StepRecord::is_decision_field(name)
-    })?;
+/// columns, their decision fields (ū and the filter's) as (T,) columns, row k the decision taken
+/// in state k (the core's row 0 placeholders, where no decision led to the start, stay out),
+/// `positions` and `velocities` (T + 1, 1 + M, 2), `others_s`, `others_v`, `distances` and `h`
+/// (T + 1, M). The one layout of `Simulator.rollout`, `trace` and `validity_trial_trace`.
+pub fn rollout_dict<'py>(py: Python<'py>, tr: &Rollout) -> PyResult<Bound<'py, PyDict>> {
+    let d = columns_dict_skipping(py, &tr.records, StepRecord::is_decision_field)?;
     let (n, m) = (tr.len(), tr.n_others);
     for (k, v) in [("positions", &tr.positions), ("velocities", &tr.velocities)] {
         d.set_item(k, PyArray1::from_slice(py, v).reshape([n, m + 1, 2])?)?;
@@ -87,14 +75,14 @@ pub fn rollout_dict<'py>(
 #[pymethods]
 impl PySimulator {
     #[new]
-    #[pyo3(signature = (scenario=None, filter=None, seed=None), text_signature = "(scenario=None, filter=None, seed=0)")]
+    #[pyo3(signature = (scenario=None, filter=None, seed=None), text_signature = "(scenario=None, filter=None, seed=None)")]
     fn new(
         py: Python<'_>,
         scenario: Option<&Bound<'_, PyAny>>,
         filter: Option<PyRef<'_, PySafetyFilter>>,
         seed: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
-        let seed = opt_unsigned("seed", seed)?.unwrap_or(0);
+        let seed = seed_or_entropy("seed", seed)?;
         let mut scn = match scenario {
             Some(s) => scenario_from_py(s)?,
             None => scenario_from_py(PyString::new(py, "default").as_any())?,
@@ -189,7 +177,7 @@ impl PySimulator {
                 &cfg,
             )
             .map_err(|e| e.0)?;
-        rollout_dict(py, &tr, Rows::Decisions)
+        rollout_dict(py, &tr)
     }
 
     /// Centre distances from the ego to each other vehicle, shape (M,).
@@ -218,20 +206,15 @@ impl PySimulator {
         self.inner.others().len()
     }
 
-    /// An independent copy (`copy.deepcopy`): the whole state (the RNG stream included),
-    /// cloned in Rust (faster than the pickle round trip of `__reduce__`, the same state).
+    /// An independent copy (`copy.deepcopy`): the whole state (the RNG stream included).
     #[pyo3(signature = (memo), text_signature = "($self, memo)")]
     fn __deepcopy__(&self, memo: &Bound<'_, PyAny>) -> Self {
         let _ = memo;
-        PySimulator {
-            inner: self.inner.clone(),
-        }
+        deep_copy(self)
     }
     /// The whole state (the RNG stream included) for `pickle` and `copy.copy`.
-    fn __reduce__<'py>(
-        slf: &Bound<'py, Self>,
-    ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyBytes>,))> {
-        reduce(slf.as_any(), "Simulator", &slf.borrow().inner)
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Reduced<'py>> {
+        reduce(slf)
     }
     /// A simulator from the state `pickle` saved (`__reduce__`); a damaged state raises
     /// ValueError.
@@ -240,11 +223,13 @@ impl PySimulator {
         _cls: &Bound<'_, pyo3::types::PyType>,
         state: &Bound<'_, PyAny>,
     ) -> PyResult<Self> {
-        Ok(PySimulator {
-            inner: restore("Simulator", state)?,
-        })
+        from_state(state)
     }
 }
+
+saved!(PySimulator, Simulator, "Simulator", |inner| PySimulator {
+    inner
+});
 
 /// Names of the embedded scenarios.
 #[pyfunction]

@@ -8,7 +8,7 @@ use pyo3::types::PyDict;
 
 use crate::convert::{columns_dict, fields_dict, opt_unsigned, scenario_from_py, unsigned};
 use crate::error::py_err;
-use crate::sim::{rollout_dict, Rows};
+use crate::sim::rollout_dict;
 use safemerge_core as smc;
 use smc::study::{self as st, ValidityConfig};
 
@@ -132,7 +132,7 @@ fn validity_trial_trace<'py>(
         .map_err(py_err)?;
     let d = PyDict::new(py);
     d.set_item("stats", fields_dict(py, &stats)?)?;
-    d.set_item("trace", rollout_dict(py, &tr, Rows::States)?)?;
+    d.set_item("trace", rollout_dict(py, &tr)?)?;
     Ok(d)
 }
 
@@ -140,10 +140,9 @@ fn validity_trial_trace<'py>(
 /// (default: the scenario's `filter.alpha`), under the scenario's filter: the simulator's
 /// rollout (`Simulator(scenario, seed=seed).rollout(u_nominal, steps, alpha_nominal, ...)`).
 /// It stops at a collision unless `stop_at_collision=False`, and also at the end of the merge
-/// zone with `stop_at_end=True`. Its dict is `Simulator.rollout`'s with one difference, kept for
-/// the experiments' step indexing: every column has a row per state (T + 1), and row k ≥ 1 of a
-/// decision column holds the decision that led to state k; row 0 holds placeholders (ū and the
-/// filter's numbers NaN, `feasible` True, the flags False).
+/// zone with `stop_at_end=True`. Its dict is `Simulator.rollout`'s: the states have T + 1 rows
+/// (row 0 the start), the decisions T rows (row k the decision taken in state k, which led to
+/// state k + 1); no column holds a placeholder.
 #[pyfunction]
 #[pyo3(signature = (scenario, u_nominal=None, alpha_nominal=None, steps=None, stop_at_end=false, seed=None, stop_at_collision=true),
        text_signature = "(scenario, u_nominal=None, alpha_nominal=None, steps=None, stop_at_end=False, seed=0, stop_at_collision=True)")]
@@ -170,7 +169,7 @@ fn trace<'py>(
         ..st::TraceConfig::new(scenario_from_py(scenario)?)
     };
     let tr = py.allow_threads(|| st::run_trace(&cfg)).map_err(py_err)?;
-    rollout_dict(py, &tr, Rows::States)
+    rollout_dict(py, &tr)
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
