@@ -1,5 +1,6 @@
 """Gymnasium ids: SafeMerge-v0 (randomized), SafeMerge-Interactive-v0 (its starts with humans who
-react and vary) and one id per paper scenario in envs/paper/."""
+react and vary), one id per paper scenario in envs/paper/, and SafeMerge-SUMO-v0 (SUMO's traffic,
+docs/sumo.md)."""
 
 from __future__ import annotations
 
@@ -32,3 +33,7 @@ def register_envs() -> None:
             max_episode_steps=int(_core.load_scenario(scenario)["steps"]),
             kwargs={"scenario": scenario},
         )
+    # SUMO's traffic around the same ego and filter (needs the `sumo` extra only when made).
+    from .sumo_env import register as register_sumo
+
+    register_sumo()
