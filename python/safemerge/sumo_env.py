@@ -482,6 +482,12 @@ class SafeMergeSumoEnv(gym.Env):
             obs[4 + 5 * slot : 9 + 5 * slot] = [dp[0] / pos, dp[1] / pos, dv[0] / _core.VEL_SCALE, dv[1] / _core.VEL_SCALE, 1.0]
         return np.clip(obs, -1.0, 1.0)
 
+    @property
+    def sumo(self):
+        """The `libsumo` module driving this env's simulation (None before the first reset): for
+        hand-set episodes, e.g. `env.unwrapped.sumo.vehicle.add(...)` after `reset`."""
+        return self._sumo
+
     def state(self) -> dict:
         """The last state read from SUMO: the ego's centre, velocity and heading, its lane, path
         coordinate s, the sensed others (stable int ids, centres, velocities, lanes, distances)."""
@@ -506,8 +512,7 @@ class SafeMergeSumoEnv(gym.Env):
 
 
 def _make_one(keywords: dict) -> gym.Env:
-    import safemerge  # noqa: F401  (registers the ids in a spawned worker)
-
+    register()  # a spawned worker has not imported safemerge's registration
     return gym.make("SafeMerge-SUMO-v0", **keywords)
 
 
