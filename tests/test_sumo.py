@@ -1,6 +1,7 @@
 """SafeMerge-SUMO-v0: SUMO's traffic around the project's ego and filter (skipped without libsumo)."""
 
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -200,3 +201,22 @@ def test_make_vec_two_processes_and_nothing_left_behind():
     obs, _ = again.reset(seed=3)
     again.close()
     assert np.array_equal(obs[1], first)  # env i of a batch seeded s is the single env seeded s + i
+
+
+def test_evaluate_takes_the_sumo_env(monkeypatch, tmp_path):
+    """training/evaluate.py --env SafeMerge-SUMO-v0: the matrix's rows and files; a scenario or
+    Ray is refused, naming the option."""
+    pytest.importorskip("matplotlib")
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1]))
+    from training.evaluate import evaluate, main
+
+    rows = evaluate(["constant"], filters=["none", "backup"], episodes=2, env="SafeMerge-SUMO-v0", out=tmp_path)
+    assert [(r["policy"], r["filter"], r["episodes"]) for r in rows] == [("constant", "none", 2), ("constant", "backup", 2)]
+    assert {p.name for p in tmp_path.iterdir()} == {"eval.csv", "eval.json", "bars.png", "example.png"}
+    assert rows[1]["mean_abs_du"] > 0.0 == rows[0]["mean_abs_du"]
+    with pytest.raises(ValueError, match="--scenario"):
+        evaluate(["constant"], env="SafeMerge-SUMO-v0", scenario="idm")
+    with pytest.raises(ValueError, match="--ray"):
+        evaluate(["constant"], env="SafeMerge-SUMO-v0", ray=True)
+    with pytest.raises(SystemExit):
+        main(["--env", "SafeMerge-SUMO", "--episodes", "1"])

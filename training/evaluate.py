@@ -5,6 +5,9 @@ counted). Rates are shares of episodes; speed, |u - u_bar|, filter-active and in
 are pooled over all steps of those episodes.
 
     python -m training.evaluate --episodes 200 --models runs/main/ppo_adaptive/model.zip --out runs/eval
+
+`--env SafeMerge-SUMO-v0` runs the same matrix in SUMO's traffic (docs/sumo.md; the `sumo`
+extra): one env in this process, episode i reset with seed + i.
 """
 
 from __future__ import annotations
@@ -24,13 +27,17 @@ import safemerge as sm
 from safemerge import _core
 from safemerge._preflight import refuse_overwrite, require_extra
 from safemerge.cli import USAGE_ERRORS, HelpFormatter, positive_int
-from safemerge.episodes import EVAL_SEED, cell_metrics, run_episodes
+from safemerge.episodes import EVAL_SEED, cell_metrics, run_episodes, run_sumo_episodes
 from safemerge.experiments.figures import MODE_COLOURS, mode_style
+from safemerge.sumo_env import SUMO_ID, SUMO_STEPS
 
 if not __package__:  # run as a file (python training/evaluate.py): import `training` from the repository root
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from training.policies import BASELINES, Policy, make_policy
+
+#: The envs the matrix runs in: the Rust batch env of --scenario, or SUMO's traffic.
+ENVS = ("SafeMerge-v0", SUMO_ID)
 
 # column -> (table header, format)
 METRICS = {
@@ -47,8 +54,10 @@ METRICS = {
 }
 
 
-def run_cell(policy: Policy, filter_mode: str, episodes: int, seed: int, scenario: str = "random") -> dict:
-    """The metrics of `policy` under `filter_mode` over `episodes` seeded episodes."""
+def run_cell(policy: Policy, filter_mode: str, episodes: int, seed: int, scenario: str = "random", env: str = "SafeMerge-v0") -> dict:
+    """The metrics of `policy` under `filter_mode` over `episodes` seeded episodes (in `env`, one of `ENVS`)."""
+    if env == SUMO_ID:
+        return cell_metrics(policy.name, filter_mode, run_sumo_episodes(policy, filter_mode, episodes, seed), scenario)
     return cell_metrics(policy.name, filter_mode, run_episodes(policy, filter_mode, episodes, seed, scenario), scenario)
 
 
@@ -97,23 +106,33 @@ def plot_bars(rows: Sequence[dict], path: Path) -> None:
     plt.close(fig)
 
 
-def rollout_example(policy: Policy, filter_mode: str, seed: int, scenario: str = "random") -> dict:
-    """One episode through `safemerge.MergeEnv`: time, smallest distance, alpha, alpha_min."""
-    env = sm.MergeEnv(scenario, *policy.env_configs(filter_mode), seed)
-    obs = env.reset(seed)
+def rollout_example(policy: Policy, filter_mode: str, seed: int, scenario: str = "random", env_id: str = "SafeMerge-v0") -> dict:
+    """One episode through `safemerge.MergeEnv` (or SafeMerge-SUMO-v0): time, smallest distance, alpha, alpha_min."""
+    if env_id == SUMO_ID:
+        import gymnasium as gym
+
+        env = gym.make(SUMO_ID, filter=filter_mode, action=policy.action, **policy.env_kwargs).unwrapped
+        obs, _ = env.reset(seed=seed)
+        steps, dt = SUMO_STEPS, env.dt
+    else:
+        env = sm.MergeEnv(scenario, *policy.env_configs(filter_mode), seed)
+        obs = env.reset(seed)
+        steps, dt = env.max_episode_steps, env.dt
     trace = {"t": [], "distance": [], "alpha": [], "alpha_min": []}
-    for step in range(env.max_episode_steps):
+    for step in range(steps):
         obs, _, terminated, truncated, info = env.step(policy(obs[None])[0])
-        trace["t"].append((step + 1) * env.dt)
-        trace["distance"].append(float(np.min(env.state()["distances"])))
+        trace["t"].append((step + 1) * dt)
+        trace["distance"].append(info["min_distance"] if env_id == SUMO_ID else float(np.min(env.state()["distances"])))
         trace["alpha"].append(info["alpha"])
         trace["alpha_min"].append(info["alpha_min"])
         if terminated or truncated:
             break
+    if env_id == SUMO_ID:
+        env.close()
     return trace
 
 
-def plot_example(spec: str, filters: Iterable[str], seed: int, path: Path, scenario: str = "random") -> None:
+def plot_example(spec: str, filters: Iterable[str], seed: int, path: Path, scenario: str = "random", env: str = "SafeMerge-v0") -> None:
     """The smallest distance and alpha over one episode of `spec` under each filter mode."""
     import matplotlib.pyplot as plt
 
@@ -121,7 +140,7 @@ def plot_example(spec: str, filters: Iterable[str], seed: int, path: Path, scena
     name = make_policy(spec, seed, scenario).name
     fig, (ax_d, ax_a) = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
     for f in filters:
-        tr = rollout_example(make_policy(spec, seed, scenario), f, seed, scenario)
+        tr = rollout_example(make_policy(spec, seed, scenario), f, seed, scenario, env)
         ax_d.plot(tr["t"], tr["distance"], label=f, **mode_style(f))
         if f != "none":
             ax_a.plot(tr["t"], tr["alpha"], label=f"α ({f})", **mode_style(f))
@@ -129,7 +148,7 @@ def plot_example(spec: str, filters: Iterable[str], seed: int, path: Path, scena
             ax_a.plot(tr["t"], tr["alpha_min"], label=f"α_min ({f})", **thin)
     ax_d.axhline(r_safe, color="k", ls="--", lw=1, label="R_safe")
     ax_d.set_ylabel("smallest distance [m]")
-    ax_d.set_title(f"policy {name}, seed {seed}")
+    ax_d.set_title(f"policy {name}, seed {seed}" + (f", {env}" if env != "SafeMerge-v0" else ""))
     ax_d.legend()
     ax_a.set_ylabel("α [1/s]")
     ax_a.set_xlabel("time [s]")
@@ -156,6 +175,7 @@ def evaluate(
     force: bool = False,
     ray: bool = False,
     ray_address: Optional[str] = None,
+    env: str = "SafeMerge-v0",
 ) -> list[dict]:
     """Run the matrix and return its rows; with `out`, also write CSV, JSON and plots there
     (matplotlib needed, and no earlier results in `out` unless `force`: both checked first).
@@ -163,7 +183,16 @@ def evaluate(
     policy of the example-episode plot. `ray=True`: the episodes run as Ray tasks
     (training/ray_eval.py), the same rows bit for bit; unless this process is connected to Ray
     already, it connects after the checks above, to `ray_address` (None: $RAY_ADDRESS or a
-    local Ray)."""
+    local Ray). `env`: one of `ENVS`; SafeMerge-SUMO-v0 (the `sumo` extra) takes neither a
+    scenario nor Ray."""
+    if env not in ENVS:
+        raise ValueError(f"invalid value for `env`: {env!r} (expected one of {', '.join(ENVS)})")
+    if env == SUMO_ID:
+        if scenario != "random":
+            raise ValueError(f"--scenario {scenario!r} does not apply to {SUMO_ID}: its road and traffic are SUMO's (docs/sumo.md)")
+        if ray:
+            raise ValueError(f"--ray does not run {SUMO_ID} yet: run it in this process")
+        require_extra("libsumo", "sumo", f"{SUMO_ID}")
     specs = list(policies) + [str(m) for m in models]
     if not specs:
         raise ValueError("nothing to evaluate: give at least one policy or model")
@@ -186,13 +215,13 @@ def evaluate(
         connect(ray_address, runtime_env=RUNTIME_ENV)
         rows = ray_rows(specs, names, filters, episodes, seed, scenario)
     else:
-        rows = [run_cell(replace(make_policy(s, seed, scenario), name=n), f, episodes, seed, scenario) for s, n in zip(specs, names) for f in filters]
+        rows = [run_cell(replace(make_policy(s, seed, scenario), name=n), f, episodes, seed, scenario, env) for s, n in zip(specs, names) for f in filters]
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         write_results(rows, out)
         plot_bars(rows, out / "bars.png")
-        plot_example(example, filters, seed, out / "example.png", scenario)
+        plot_example(example, filters, seed, out / "example.png", scenario, env)
     return rows
 
 
@@ -205,6 +234,7 @@ def main(argv=None) -> int:
     p.add_argument("--policies", nargs="*", default=list(BASELINES), choices=BASELINES, help="baseline policies")
     p.add_argument("--example", default=None, help="policy of the example-episode plot (default: the last policy or model)")
     p.add_argument("--scenario", default="random", help=f"an embedded scenario ({', '.join(sm.scenario_names())}) or a path to a .toml file")
+    p.add_argument("--env", default="SafeMerge-v0", choices=ENVS, help="the env of the matrix (SafeMerge-SUMO-v0: SUMO's traffic, the sumo extra; docs/sumo.md)")
     p.add_argument("--out", default="runs/eval", help="folder for eval.csv, eval.json, bars.png, example.png")
     p.add_argument("--force", action="store_true", help="overwrite earlier results in --out")
     p.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS", help="run the episodes as Ray tasks, the same table (ADDRESS: a cluster; none: $RAY_ADDRESS or a local Ray)")
@@ -214,7 +244,7 @@ def main(argv=None) -> int:
     try:
         rows = evaluate(
             args.policies, args.models, args.filters, args.episodes, args.seed, args.out, args.example, args.scenario,
-            args.force, args.ray is not None, args.ray or None,
+            args.force, args.ray is not None, args.ray or None, args.env,
         )
     except USAGE_ERRORS as e:  # a bad scenario or model file, an earlier run in --out, a missing extra, an unreachable Ray
         p.exit(2, f"{p.prog}: error: {e}\n")

@@ -1,0 +1,139 @@
+"""SafeMerge-SUMO-v0's table: baselines x filter modes, seeded episodes, and the step's cost against
+SafeMerge-v0 in the same run (docs/sumo.md, "Measured").
+
+    python training/sumo_study.py --episodes 500 --rust --workers 2 --out runs/sumo_study.json
+
+Episode k of every cell is reset with seed k (`--seed`). One worker process per cell at a time
+(libsumo runs one simulation per process). `training/evaluate.py --env SafeMerge-SUMO-v0` runs
+the evaluation's matrix and files; this adds the collision split, the failed merges, SUMO's own
+collision reports, the step's cost and make_vec's throughput.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import multiprocessing as mp
+import time
+from pathlib import Path
+
+import numpy as np
+
+POLICIES = ("random", "constant", "gap")
+MODES = ("none", "adaptive", "backup")
+SUMO = "SafeMerge-SUMO-v0"
+
+
+def run_cell(env_id: str, policy: str, mode: str, episodes: int, seed: int = 0) -> dict:
+    """`episodes` episodes (episode k seeded seed + k) of baseline `policy` behind filter `mode` in
+    `env_id`: the evaluation's metrics (`safemerge.episodes.cell_metrics`) plus the collision
+    split and, in SUMO, the failed merges and SUMO's own collision reports."""
+    import safemerge  # noqa: F401
+    from safemerge.episodes import EGO_RESPONSIBLE, cell_metrics, run_episodes, run_sumo_episodes
+    from safemerge.policies import baseline
+
+    pol = baseline(policy, seed=seed)
+    r = run_sumo_episodes(pol, mode, episodes, seed) if env_id == SUMO else run_episodes(pol, mode, episodes, seed)
+    row = {"env": env_id, **cell_metrics(policy, mode, r)}
+    row["ahead"] = float((r["collision_kind"] == EGO_RESPONSIBLE).mean())
+    row["other"] = float((r["collision"] & (r["collision_kind"] != EGO_RESPONSIBLE)).mean())
+    row["failed_merge"] = float(r["failed_merge"].mean()) if "failed_merge" in r else float("nan")
+    row["sumo_collision"] = float(r["sumo_collision"].mean()) if "sumo_collision" in r else float("nan")
+    row["truncated"] = 1.0 - row["collision_rate"] - row["success_rate"] - (0.0 if math.isnan(row["failed_merge"]) else row["failed_merge"])
+    return row
+
+
+def step_cost(steps: int = 3000) -> dict:
+    """The mean step of SafeMerge-SUMO-v0 and of SafeMerge-v0 (both gym.make, filter adaptive,
+    random actions, resets included in neither), in this process."""
+    import gymnasium as gym
+
+    import safemerge  # noqa: F401
+
+    out = {}
+    for env_id in ("SafeMerge-SUMO-v0", "SafeMerge-v0"):
+        env = gym.make(env_id, filter="adaptive")
+        rng = np.random.default_rng(0)
+        env.reset(seed=0)
+        total, n = 0.0, 0
+        while n < steps:
+            a = rng.uniform(-1, 1, (1,)).astype(np.float32)
+            t = time.perf_counter()
+            _, _, te, tr, _ = env.step(a)
+            total += time.perf_counter() - t
+            n += 1
+            if te or tr:
+                env.reset(seed=n)
+        env.close()
+        out[env_id] = total / n * 1e6
+    return out
+
+
+def vec_throughput(num_envs: int, steps: int = 500) -> float:
+    """Env steps per second of gym.make_vec("SafeMerge-SUMO-v0", num_envs=N) (autoresets included)."""
+    import gymnasium as gym
+
+    import safemerge  # noqa: F401
+
+    envs = gym.make_vec("SafeMerge-SUMO-v0", num_envs=num_envs)
+    envs.reset(seed=0)
+    t = time.perf_counter()
+    for _ in range(steps):
+        envs.step(envs.action_space.sample())
+    rate = steps * num_envs / (time.perf_counter() - t)
+    envs.close()
+    return rate
+
+
+def table(rows: list) -> str:
+    """The rows as a Markdown table (shares of episodes; time to merge over the successful ones)."""
+    lines = [
+        "| env | policy | filter | collisions: ego ahead / other | below R_safe | success | stopped at lane end | time limit | time to merge (s) | mean abs(u - u_bar) (m/s²) | SUMO-reported ego collisions |",
+        "|" + "---|" * 11,
+    ]
+
+    def pct(x):
+        return "-" if math.isnan(x) else f"{100.0 * x:.1f} %"
+
+    for r in rows:
+        ttm = "-" if math.isnan(r["time_to_pass_s"]) else f"{r['time_to_pass_s']:.1f}"
+        lines.append(
+            f"| {r['env']} | {r['policy']} | {r['filter']} | {pct(r['ahead'])} / {pct(r['other'])} | {pct(r['violation_rate'])} | {pct(r['success_rate'])} | "
+            f"{pct(r['failed_merge'])} | {pct(r['truncated'])} | {ttm} | {r['mean_abs_du']:.3f} | {pct(r['sumo_collision'])} |"
+        )
+    return "\n".join(lines)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--episodes", type=int, default=200, help="episodes per cell (the issue asks for 10^4)")
+    p.add_argument("--seed", type=int, default=0, help="episode k of every cell is seeded seed + k")
+    p.add_argument("--rust", action="store_true", help="add the same cells in SafeMerge-v0 (Rust), the same seeds")
+    p.add_argument("--workers", type=int, default=2, help="worker processes (one simulation each)")
+    p.add_argument("--policies", default=",".join(POLICIES))
+    p.add_argument("--modes", default=",".join(MODES))
+    p.add_argument("--cost-steps", type=int, default=3000, help="steps of the step-cost measurement (0: skip)")
+    p.add_argument("--vec", default="2,4", help="make_vec sizes whose throughput to measure ('' to skip)")
+    p.add_argument("--out", type=Path, default=None, help="a JSON file for the rows and measurements")
+    a = p.parse_args()
+    envs = [SUMO] + (["SafeMerge-v0"] if a.rust else [])
+    cells = [(env, pol, mode, a.episodes, a.seed) for env in envs for pol in a.policies.split(",") for mode in a.modes.split(",")]
+    ctx = mp.get_context("spawn")
+    with ctx.Pool(a.workers, maxtasksperchild=1) as pool:
+        rows = pool.starmap(run_cell, cells)
+        cost = pool.apply(step_cost, (a.cost_steps,)) if a.cost_steps else {}
+    vec = {int(n): vec_throughput(int(n)) for n in a.vec.split(",") if n}
+    print(table(rows))
+    for env_id, us in cost.items():
+        print(f"step of {env_id}: {us:.1f} us")
+    for n, rate in vec.items():
+        print(f"make_vec N={n}: {rate:.0f} env steps/s")
+    if a.out is not None:
+        a.out.parent.mkdir(parents=True, exist_ok=True)
+        clean = [{k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()} for r in rows]
+        a.out.write_text(json.dumps({"rows": clean, "step_us": cost, "vec_steps_per_s": vec}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
