@@ -40,7 +40,8 @@ def run_cell(env_id: str, policy: str, mode: str, episodes: int, seed: int = 0) 
     row["other"] = float((r["collision"] & (r["collision_kind"] != EGO_RESPONSIBLE)).mean())
     row["failed_merge"] = float(r["failed_merge"].mean()) if "failed_merge" in r else float("nan")
     row["sumo_collision"] = float(r["sumo_collision"].mean()) if "sumo_collision" in r else float("nan")
-    row["truncated"] = 1.0 - row["collision_rate"] - row["success_rate"] - (0.0 if math.isnan(row["failed_merge"]) else row["failed_merge"])
+    rest = row["collision_rate"] + row["success_rate"] + (0.0 if math.isnan(row["failed_merge"]) else row["failed_merge"])
+    row["truncated"] = max(0.0, 1.0 - rest)  # the episodes the time limit ended
     return row
 
 
