@@ -173,6 +173,16 @@ def test_keyword_errors_name_the_keyword(kw, name):
         SafeMergeSumoEnv(**kw)
 
 
+def test_options_sumo_refuses_name_sumo_args():
+    env = SafeMergeSumoEnv(warmup=0, sumo_args=("--step-length", "0.2"))  # the env sets it already
+    with pytest.raises(ValueError, match="sumo_args"):
+        env.reset(seed=0)
+    env.close()
+    ok = SafeMergeSumoEnv(warmup=0)
+    ok.reset(seed=0)  # the failed start left nothing behind
+    ok.close()
+
+
 def test_one_simulation_per_process():
     a, b = SafeMergeSumoEnv(warmup=0), SafeMergeSumoEnv(warmup=0)
     a.reset(seed=0)

@@ -276,14 +276,17 @@ class SafeMergeSumoEnv(gym.Env):
             )
         if self._routes is None:
             self._routes = _RouteFile(routes_xml(self.options))
-        if self._sumo is None:
-            self._sumo = _import_libsumo()
-            if self._sumo.isLoaded():
-                self._sumo.load(self._args(seed))
+        ls = self._sumo or _import_libsumo()
+        try:
+            if ls.isLoaded():
+                ls.load(self._args(seed))
             else:
-                self._sumo.start(["sumo", *self._args(seed)])
-        else:
-            self._sumo.load(self._args(seed))
+                ls.start(["sumo", *self._args(seed)])
+        except ls.TraCIException as err:
+            if self.options["sumo_args"]:
+                raise _bad("sumo_args", self.options["sumo_args"], f"options SUMO accepts beside the env's own; SUMO: {err}") from err
+            raise
+        self._sumo = ls  # only once SUMO runs: a failed start leaves the env as it was
         _OWNER = self
 
     def _insert_ego(self, s: float, v: float) -> None:
