@@ -35,9 +35,10 @@ def test_main_job_quick(tmp_path):
         t = config["timings"]
         assert 0.0 < t["env_s"] < t["wall_s"] and t["learn_s"] > 0.0  # both parts measured
         assert (tmp_path / run / "model.zip").exists()
-        # The curve: a row per rollout, in order, with the episodes that ended in it.
+        # The curve: a row per rollout in which episodes ended, in order.
         steps = [r["timesteps"] for r in config["curve"]]
-        assert steps == sorted(steps) and steps[-1] == config["num_timesteps"]
+        assert steps and steps == sorted(steps) and steps[-1] <= config["num_timesteps"]
+        assert all(r["episodes"] > 0 and r["ep_cost"] >= 0 for r in config["curve"])
         assert ("lambda" in config["curve"][-1]) == (run == "ppo_lag_none")
     lag = json.loads((tmp_path / "ppo_lag_none" / "config.json").read_text())
     assert lag["cost_limit"] > 0 and lag["final_lambda"] >= 0.0 and lag["final_ep_cost"] >= 0.0
@@ -235,3 +236,12 @@ def test_safety_study_counts_collisions_by_kind(tmp_path, training_on_path):
     assert cell[("constant", "backup")]["collisions"] == 0
     with pytest.raises(SystemExit):
         safety_study.main(argv)
+
+
+def test_the_final_episode_cost_weighs_rollouts_by_their_episodes(training_on_path):
+    from training.train import final_ep_cost
+
+    curve = [{"episodes": 5, "ep_cost": 9.0}, {"episodes": 2, "ep_cost": 1.0}, {"episodes": 1, "ep_cost": 4.0}]
+    assert final_ep_cost(curve, rollouts=2) == pytest.approx((2 * 1.0 + 1 * 4.0) / 3)
+    assert final_ep_cost(curve, rollouts=10) == pytest.approx((45 + 2 + 4) / 8)
+    assert final_ep_cost([]) is None

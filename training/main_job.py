@@ -36,7 +36,7 @@ from training.train import COST_LIMIT, FINAL_ROLLOUTS, THREADS, format_timings, 
 # The training runs: (algorithm, filter), each into OUT/<algorithm>_<filter>.
 RUNS = (("ppo", "adaptive"), ("ppo", "none"), ("ppo_lag", "none"))
 # Steps per run, the same for every run: PPO-Lagrangian needs about this many to bring its
-# episode cost down to the limit (at 200,000 it is still at 2-3 against 1; docs/experiments.md §8).
+# episode cost down to the limit (at 200,000 it is still about 4 against 1; docs/experiments.md §8).
 TIMESTEPS = 1_000_000
 
 
@@ -69,7 +69,7 @@ def plot_curves(configs: dict[str, dict], path: Path, cost_limit: float) -> None
 
     fig, (ax_r, ax_c) = plt.subplots(1, 2, figsize=(10, 3.6), layout="constrained")
     for (name, cfg), colour in zip(configs.items(), plt.rcParams["axes.prop_cycle"].by_key()["color"]):
-        rows = [r for r in cfg["curve"] if r["episodes"]]
+        rows = cfg["curve"]
         steps = np.array([r["timesteps"] for r in rows])
         episodes = np.array([r["episodes"] for r in rows], dtype=float)
         for ax, key in ((ax_r, "ep_return"), (ax_c, "ep_cost")):
@@ -122,7 +122,8 @@ def run(
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     print(format_table(rows))
     for name, r in runs.items():
-        print(f"\ntraining {name}: {format_timings(r)}; final episode cost {r['final_ep_cost']:.2f}")
+        cost = "-" if r["final_ep_cost"] is None else f"{r['final_ep_cost']:.2f}"  # None: no episode ended
+        print(f"\ntraining {name}: {format_timings(r)}; final episode cost {cost}")
     print(f"\ncost limit of ppo_lag: {COST_LIMIT:g}; versions {summary['versions']}; CPU {summary['cpu']}")
     print(f"\ntotal {summary['total_s']:.1f} s: training {t_train:.1f} s, evaluation {summary['eval_s']:.1f} s; results in {out}")
     return summary

@@ -47,7 +47,8 @@ from training.ppo_lag import LAMBDA_LR, PPOLagrangian
 
 ALGOS = {"ppo": PPO, "ppo_lag": PPOLagrangian, "sac": SAC}
 # PPO-Lagrangian's default limit on the mean episode cost (steps below R_safe per episode). PPO
-# without the filter spends about ... (runs/main/ppo_none/config.json, "curve"): the limit binds.
+# without the filter spends about 5 at the end of the main job's training (its ppo_none's
+# final_ep_cost, docs/experiments.md §8): the limit binds.
 COST_LIMIT = 1.0
 # The constraint is judged on the episodes of the last rollouts of a run.
 FINAL_ROLLOUTS = 10
@@ -122,10 +123,13 @@ class SafetyLogger(BaseCallback):
         return True
 
     def _on_rollout_end(self) -> None:
+        # A row per rollout in which an episode ended (SAC collects a few steps at a time: most of
+        # its collections end none).
+        if not self._ended:
+            return
+        r, c, n = np.array(self._ended).T
         row = {"timesteps": int(self.num_timesteps), "episodes": len(self._ended)}
-        if self._ended:
-            r, c, n = np.array(self._ended).T
-            row.update(ep_return=float(r.mean()), ep_cost=float(c.mean()), ep_len=float(n.mean()))
+        row.update(ep_return=float(r.mean()), ep_cost=float(c.mean()), ep_len=float(n.mean()))
         lagrange = getattr(self.model, "lagrange", None)
         if lagrange is not None:
             row["lambda"] = lagrange.value
@@ -133,8 +137,9 @@ class SafetyLogger(BaseCallback):
 
 
 def final_ep_cost(curve: list[dict], rollouts: int = FINAL_ROLLOUTS) -> Optional[float]:
-    """The mean episode cost over the episodes of the last `rollouts` rollouts of a curve."""
-    rows = [r for r in curve[-rollouts:] if r["episodes"]]
+    """The mean episode cost over the episodes of the last `rollouts` rows of a curve (rollouts in
+    which episodes ended)."""
+    rows = curve[-rollouts:]
     if not rows:
         return None
     return sum(r["ep_cost"] * r["episodes"] for r in rows) / sum(r["episodes"] for r in rows)
