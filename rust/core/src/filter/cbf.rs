@@ -36,6 +36,16 @@ impl Agent {
             acc: Vec2::zeros(),
         }
     }
+
+    /// One step ahead under the mean dynamics with the velocity change `dv` over the step:
+    /// v⁺ = v + dv, p⁺ = p + v⁺·Δt (no noise, no speed limits).
+    #[inline]
+    pub fn after(&self, dv: Vec2, dt: f64) -> Agent {
+        let mut a = *self;
+        a.vel += dv;
+        a.pos += a.vel * dt;
+        a
+    }
 }
 
 /// The terms of one pairwise constraint A·a ≤ α·h − T, and the paper's boundary values.
@@ -108,11 +118,10 @@ pub fn nominal_cost(
     dt: f64,
     r_safe: f64,
 ) -> f64 {
-    let e_vel = ego.vel + acc * dt;
-    let e_pos = ego.pos + e_vel * dt;
+    let e_pos = ego.after(acc * dt, dt).pos;
     let breaks = others.iter().zip(terms).any(|(m, t)| {
         let dx = ego.pos - m.pos;
-        let m_pos = m.pos + (m.vel + m.acc * dt) * dt;
+        let m_pos = m.after(m.acc * dt, dt).pos;
         t.h <= 0.0 || -2.0 * dt * dx.dot(&acc) > t.b(alpha) || (e_pos - m_pos).norm() < r_safe
     });
     if breaks {

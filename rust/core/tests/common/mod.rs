@@ -50,14 +50,5 @@ pub fn input<'a>(
     others: &'a [Agent],
     u_nominal: f64,
 ) -> FilterInput<'a> {
-    FilterInput {
-        ego,
-        dir,
-        others,
-        u_nominal,
-        alpha_nominal: None,
-        routes: None,
-        others_bounds: None,
-        others_id: safemerge_core::Ids::Unknown,
-    }
+    FilterInput::new(ego, dir, others, u_nominal)
 }

@@ -244,18 +244,14 @@ impl Lookahead {
         pc: PlanCheck,
         scene: &Scene<'_>,
     ) -> Decision {
-        self.commit(b, window, scene);
         Decision {
-            u: u0,
-            maneuver: Some(b),
             accepted: true,
-            valid: true,
-            min_distance: pc.min_distance,
+            ..self.apply(u0, b, window, true, pc.min_distance, scene)
         }
     }
 
-    /// Applies `u`, a first action other than the first stage's, and commits backup `b` with
-    /// `window`; `valid`: the plan is valid.
+    /// Applies `u` and commits backup `b` with `window`; `valid`: the plan is valid. The step
+    /// counts as not accepted ([`Self::accept`] marks the first stage's own).
     fn apply(
         &mut self,
         u: f64,

@@ -149,20 +149,15 @@ impl Context<'_> {
     /// direction: v⁺ = v + u·Δt·t_e, p⁺ = p + v⁺·Δt (no noise, no speed limits).
     pub fn ego_after(&self, u: f64) -> Agent {
         let dt = self.cfg.dt;
-        let mut e = *self.input.ego;
-        e.vel += self.input.dir * (u * dt);
-        e.pos += e.vel * dt;
-        e
+        self.input.ego.after(self.input.dir * (u * dt), dt)
     }
 
     /// Other vehicle `i` one step ahead under the mean dynamics with its known or predicted
     /// acceleration (zero by default).
     pub fn other_after(&self, i: usize) -> Agent {
         let dt = self.cfg.dt;
-        let mut m = self.input.others[i];
-        m.vel += m.acc * dt;
-        m.pos += m.vel * dt;
-        m
+        let m = &self.input.others[i];
+        m.after(m.acc * dt, dt)
     }
 
     /// The ego's predicted route: the input's, else straight along its direction.
