@@ -687,4 +687,45 @@ proptest! {
             prop_assert!(worst < 0.01, "{} m/s² more still keeps {worst} m", 0.01);
         }
     }
+
+    /// The bound keeps what earlier checks of the bisection showed (contingency.rs, `Known`):
+    /// its answer must be, to the bit, that of a plain bisection over single checks, on the
+    /// main road and for a ramp vehicle that joins ahead, with and without noise.
+    #[test]
+    fn the_contingency_bound_is_a_plain_bisection_over_single_checks(
+        gap in 3.0..70.0f64, v_e in 0.0..35.0f64, v_m in 0.0..30.0f64, lo_m in -9.0..-0.5f64,
+        ramp in any::<bool>(), spread in prop_oneof![Just(0.0), 0.0..0.3f64],
+    ) {
+        let ego = Car { ramp: false, s: -80.0, v: v_e };
+        let lead = if ramp {
+            Car { ramp: true, s: -30.0 + 0.5 * gap, v: v_m }
+        } else {
+            Car { ramp: false, s: -80.0 + gap, v: v_m }
+        };
+        let mut pred = tracks_with(&ego, &[lead], &[AccBounds::new(lo_m, 0.0)], spread);
+        let sc = scene(&ego, &mut pred);
+        if sc.leaders.len() != 1 {
+            return Ok(());
+        }
+        let c = chk();
+        let (lo, hi) = lim().bounds(ego.v);
+        let n = 120;
+        let ok = |u: f64| contingency_holds(&c, &sc, u, n);
+        // contingency_bound's algorithm for one leader, every answer a single check.
+        let want = if ok(hi) {
+            (hi, true)
+        } else if !ok(lo) {
+            (lo, false)
+        } else {
+            let (mut good, mut bad) = (lo, hi);
+            while bad - good > 1e-3 {
+                let mid = 0.5 * (good + bad);
+                if ok(mid) { good = mid } else { bad = mid }
+            }
+            (good, true)
+        };
+        let got = contingency_bound(&c, &sc, lo, hi, n);
+        prop_assert_eq!(got.0.to_bits(), want.0.to_bits(), "cap {} against {}", got.0, want.0);
+        prop_assert_eq!(got.1, want.1);
+    }
 }

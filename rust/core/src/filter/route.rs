@@ -71,6 +71,18 @@ impl Route {
         }
         best
     }
+
+    /// The point at path length `q` as a base and an offset from it, such that
+    /// `((p - base) - off).norm_squared()` is `distance2_to_span(p, q, q)` to the last bit (the
+    /// same operations, for a finite `p`): for a check that measures many points against one.
+    #[inline]
+    pub fn point_probe(&self, q: f64) -> (Vec2, Vec2) {
+        if q <= self.len {
+            (self.start, self.dir * q)
+        } else {
+            (self.corner(), self.then * (q - self.len))
+        }
+    }
 }
 
 /// Routes of the ego and of each other vehicle (same order as `FilterInput::others`).
@@ -163,6 +175,31 @@ mod tests {
         let s = Route::straight(Vec2::zeros(), Vec2::x());
         assert!((s.distance2_to_span(Vec2::new(3.0, 4.0), 0.0, 0.0) - 25.0).abs() < 1e-12);
         assert!((s.distance2_to_span(Vec2::new(3.0, 4.0), 1.0, 10.0) - 16.0).abs() < 1e-12);
+    }
+
+    /// The contingency's cached probes must give the distance to the bit (the bisection's
+    /// answers, and so every `backup` decision, depend on it).
+    #[test]
+    fn a_point_probe_gives_distance2_to_span_to_the_bit() {
+        let th = 30f64.to_radians();
+        let dir = Vec2::new(th.cos(), th.sin());
+        let ramp = Route {
+            start: -dir * 20.0,
+            dir,
+            len: 20.0,
+            then: Vec2::x(),
+        };
+        let straight = Route::straight(Vec2::new(-3.0, 1.5), Vec2::x());
+        for r in [ramp, straight] {
+            for i in 0..400 {
+                let q = -5.0 + 0.137 * i as f64;
+                let p = Vec2::new(-25.0 + 0.31 * i as f64, 7.0 - 0.043 * i as f64);
+                let (base, off) = r.point_probe(q);
+                let want = r.distance2_to_span(p, q, q);
+                let got = (p - base - off).norm_squared();
+                assert_eq!(got.to_bits(), want.to_bits(), "q {q} p {p}");
+            }
+        }
     }
 
     #[test]
