@@ -23,6 +23,10 @@ INFEASIBLE_MODES: tuple[str, ...]
 """What the filter applies when its constraint set is empty (`SafetyFilter(infeasible=...)`,
 the scenario's `filter.infeasible`): ("least_violation", "nominal"); "nominal" is ū clipped to the
 bounds, a traditional CBF-QP that fails and hands ū through."""
+SAFE_SETS: tuple[str, ...]
+"""The filter's safe-set shapes (`SafetyFilter(safe_set=...)`, the scenario's `filter.safe_set`):
+("circle", "ellipse"); "ellipse" is h = ΔxᵀQΔx − 1 in the ego's frame with semi-axes
+`safe_radii` = (r_lon, r_lat), refused with mode "backup"."""
 ACTION_MODES: tuple[str, ...]
 """The env's action layouts: ("accel", "accel_alpha")."""
 AUTORESET_MODES: tuple[str, ...]
@@ -30,7 +34,8 @@ AUTORESET_MODES: tuple[str, ...]
 INFO_KEYS: tuple[str, ...]
 """The keys of an env's `info` dict, in order (the vector env's info adds a "_" + key mask each)."""
 FILTER_KEYWORDS: tuple[str, ...]
-"""The `gymnasium.make` keywords that set the filter: ("filter", "alpha", "eta", "r_safe", "chance")."""
+"""The `gymnasium.make` keywords that set the filter: ("filter", "alpha", "eta", "r_safe", "chance",
+"others_acc_bounds", "safe_set", "safe_radii")."""
 ENV_KEYWORDS: tuple[str, ...]
 """The `gymnasium.make` keywords that set the env: ("action", "alpha_range", "k_nearest", "reward")."""
 OBS_EGO_FIELDS: tuple[tuple[str, str, str], ...]
@@ -77,6 +82,7 @@ class SafetyFilter:
     mode: str
     chance: str
     infeasible: str
+    safe_set: str
     config: dict[str, Any]
     """The configuration as a dict (a property, like `MergeEnv.filter_config`)."""
     def __init__(
@@ -97,6 +103,8 @@ class SafetyFilter:
         others_acc_bounds: ArrayLike = (-8.0, 0.0),
         response_time: float = 1.0,
         response_brake: float = 4.0,
+        safe_set: str = "circle",
+        safe_radii: ArrayLike = (8.0, 2.5),
     ) -> None: ...
     def filter(
         self,

@@ -25,8 +25,8 @@ pub use env::{
 pub use error::{Error, Result};
 pub use filter::{
     AccBounds, Agent, ChanceMode, Context, FilterConfig, FilterInput, FilterMode, FilterOverrides,
-    FilterStep, Ids, InfeasibleMode, Mat2, PairTerm, PlanarStep, Route, Routes, Rule, SafetyFilter,
-    Vec2,
+    FilterStep, Ids, InfeasibleMode, Mat2, PairTerm, PlanarStep, Route, Routes, Rule, SafeSet,
+    SafetyFilter, Vec2,
 };
 pub use names::{Fields, Value};
 pub use world::{Contact, Rollout, RolloutConfig, Scenario, Simulator, StepRecord};

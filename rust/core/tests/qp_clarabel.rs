@@ -1,11 +1,12 @@
-//! The exact 1-D QP and the interval it projects on, against Clarabel, and a Clarabel regression.
+//! The exact 1-D QP and the interval it projects on, against Clarabel (the circle's terms and the
+//! ellipse's), and a Clarabel regression.
 
 mod common;
 
 use common::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use safemerge_core::filter::cbf::pair_term;
+use safemerge_core::filter::cbf::{ellipse_matrix, pair_term, pair_term_ellipse};
 use safemerge_core::filter::qp::{
     self, alpha_min, feasible_interval, solve_clarabel, QpOutcome, QpProblem,
 };
@@ -15,7 +16,13 @@ use safemerge_core::{Agent, Mat2, PairTerm, Vec2};
 // The exact 1-D QP against Clarabel.
 // ---------------------------------------------------------------------------------------------
 
-fn random_instance(rng: &mut ChaCha8Rng) -> (Vec<PairTerm>, f64, f64, f64, f64) {
+/// A random instance; with `ellipse` = [r_lon, r_lat], the terms of the elliptic safe set and
+/// the others placed at (r/8)·(8·cos θ·t + 2.5·sin θ·n) (ΔxᵀQΔx = (r/8)² > 1 at r_lon = 8,
+/// r_lat = 2.5), so that vehicles one lane over are among them.
+fn random_instance(
+    rng: &mut ChaCha8Rng,
+    ellipse: Option<[f64; 2]>,
+) -> (Vec<PairTerm>, f64, f64, f64, f64) {
     let axis = rng.random_bool(0.2);
     let dir = if axis {
         Vec2::x()
@@ -38,7 +45,13 @@ fn random_instance(rng: &mut ChaCha8Rng) -> (Vec<PairTerm>, f64, f64, f64, f64) 
                 Vec2::new(0.0, if rng.random_bool(0.5) { r } else { -r })
             } else {
                 let th: f64 = rng.random_range(0.0..std::f64::consts::TAU);
-                r * Vec2::new(th.cos(), th.sin())
+                match ellipse {
+                    None => r * Vec2::new(th.cos(), th.sin()),
+                    Some([lon, lat]) => {
+                        let n = Vec2::new(-dir.y, dir.x);
+                        r / lon * (lon * th.cos() * dir + lat * th.sin() * n)
+                    }
+                }
             };
             let mut m = Agent::new(
                 pos,
@@ -52,7 +65,12 @@ fn random_instance(rng: &mut ChaCha8Rng) -> (Vec<PairTerm>, f64, f64, f64, f64) 
             );
             m.noise_cov = l * l.transpose();
             m.noise_mean = Vec2::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
-            pair_term(&e, &dir, &m, DT, R, kz)
+            match ellipse {
+                None => pair_term(&e, &dir, &m, DT, R, kz),
+                Some(radii) => {
+                    pair_term_ellipse(&e, &dir, &m, DT, &ellipse_matrix(&dir, radii), kz)
+                }
+            }
         })
         .collect();
     let lo: f64 = rng.random_range(-10.0..0.0);
@@ -70,11 +88,22 @@ fn random_instance(rng: &mut ChaCha8Rng) -> (Vec<PairTerm>, f64, f64, f64, f64) 
 
 #[test]
 fn exact_1d_qp_matches_clarabel() {
-    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    exact_against_clarabel(5, None);
+}
+
+#[test]
+fn exact_1d_qp_matches_clarabel_on_ellipses() {
+    exact_against_clarabel(6, Some([8.0, 2.5]));
+}
+
+/// 10,000 random instances (seed `seed`, shape `ellipse` as in [`random_instance`]): the exact
+/// interval's verdict and projection agree with Clarabel's.
+fn exact_against_clarabel(seed: u64, ellipse: Option<[f64; 2]>) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let total = 10_000;
     let (mut skipped, mut feasible, mut infeasible) = (0, 0, 0);
     for i in 0..total {
-        let (terms, alpha, lo, hi, u_nom) = random_instance(&mut rng);
+        let (terms, alpha, lo, hi, u_nom) = random_instance(&mut rng, ellipse);
         let iv = feasible_interval(&terms, alpha, lo, hi);
         if (iv.hi - iv.lo).abs() < 1e-6 {
             skipped += 1;

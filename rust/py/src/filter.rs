@@ -52,7 +52,7 @@ pub struct FilterResult {
     /// b_m = α·h_m − T_m per vehicle, at the α used.
     #[pyo3(get)]
     b: Py<PyArray1<f64>>,
-    /// The barrier h_m = ‖Δx‖² − R_safe² per vehicle.
+    /// The barrier per vehicle: h_m = ‖Δx‖² − R_safe² (circle), ΔxᵀQΔx − 1 (ellipse).
     #[pyo3(get)]
     h: Py<PyArray1<f64>>,
     /// Per vehicle: the paper's α_feasible, this vehicle alone against the bounds (NaN if h ≤ 0).
@@ -132,6 +132,9 @@ impl FilterResult {
 /// raise ValueError naming the parameter. Mode "backup" also reads `others_acc_bounds` (the
 /// envelope [lo, hi] of the other vehicles' accelerations it assumes, m/s²), `response_time`
 /// (s) and `response_brake` (m/s²): how a vehicle behind the ego on its path responds (RSS).
+/// `safe_set`: one of SAFE_SETS, "circle" (default) or "ellipse", h = ΔxᵀQΔx − 1 in the ego's
+/// frame with the semi-axes `safe_radii` = (r_lon, r_lat) (m, default (8.0, 2.5)), so that a car
+/// one lane over is outside; not with mode "backup" (its look-ahead checks circles).
 /// Copies (`copy.deepcopy`, `pickle`) keep the rule's state (mode "paper": the α predicted for
 /// the next step; "backup": the committed maneuver).
 #[pyclass(module = "safemerge._core", name = "SafetyFilter")]
@@ -192,8 +195,8 @@ fn inputs(
 #[pymethods]
 impl PySafetyFilter {
     #[new]
-    #[pyo3(signature = (r_safe=8.0, eta=0.99, dt=0.1, u_min=-5.0, u_max=3.0, alpha=1.0, mode="adaptive", chance="exact", v_min=0.0, v_max=40.0, infeasible="least_violation", backup_horizon=12.0, backup_margin=0.5, others_acc_bounds=None, response_time=1.0, response_brake=4.0),
-           text_signature = "(r_safe=8.0, eta=0.99, dt=0.1, u_min=-5.0, u_max=3.0, alpha=1.0, mode='adaptive', chance='exact', v_min=0.0, v_max=40.0, infeasible='least_violation', backup_horizon=12.0, backup_margin=0.5, others_acc_bounds=(-8.0, 0.0), response_time=1.0, response_brake=4.0)")]
+    #[pyo3(signature = (r_safe=8.0, eta=0.99, dt=0.1, u_min=-5.0, u_max=3.0, alpha=1.0, mode="adaptive", chance="exact", v_min=0.0, v_max=40.0, infeasible="least_violation", backup_horizon=12.0, backup_margin=0.5, others_acc_bounds=None, response_time=1.0, response_brake=4.0, safe_set="circle", safe_radii=None),
+           text_signature = "(r_safe=8.0, eta=0.99, dt=0.1, u_min=-5.0, u_max=3.0, alpha=1.0, mode='adaptive', chance='exact', v_min=0.0, v_max=40.0, infeasible='least_violation', backup_horizon=12.0, backup_margin=0.5, others_acc_bounds=(-8.0, 0.0), response_time=1.0, response_brake=4.0, safe_set='circle', safe_radii=(8.0, 2.5))")]
     #[allow(clippy::too_many_arguments)]
     fn new(
         r_safe: f64,
@@ -212,15 +215,20 @@ impl PySafetyFilter {
         others_acc_bounds: Option<&Bound<'_, PyAny>>,
         response_time: f64,
         response_brake: f64,
+        safe_set: &str,
+        safe_radii: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         // None: the default (the signature shows it; a tuple cannot be a default here).
-        let envelope = match others_acc_bounds {
-            Some(b) => vec2("others_acc_bounds", b)?,
-            None => {
-                let [lo, hi] = smc::FilterConfig::default().others_acc_bounds;
-                Vec2::new(lo, hi)
-            }
+        let defaults = smc::FilterConfig::default();
+        let pair = |field: &str, given: Option<&Bound<'_, PyAny>>, [x, y]: [f64; 2]| {
+            given.map_or(Ok([x, y]), |b| vec2(field, b).map(|v| [v.x, v.y]))
         };
+        let others_acc_bounds = pair(
+            "others_acc_bounds",
+            others_acc_bounds,
+            defaults.others_acc_bounds,
+        )?;
+        let safe_radii = pair("safe_radii", safe_radii, defaults.safe_radii)?;
         // The signature above and this literal are the bindings' copy of the core's one list
         // of settings (`filter_settings!`): a setting missing here does not compile, and
         // `tests/test_filter_api.py` fails when the signature's names or order differ.
@@ -238,9 +246,11 @@ impl PySafetyFilter {
             infeasible: smc::InfeasibleMode::parse(infeasible).map_err(py_err)?,
             backup_horizon,
             backup_margin,
-            others_acc_bounds: [envelope.x, envelope.y],
+            others_acc_bounds,
             response_time,
             response_brake,
+            safe_set: smc::SafeSet::parse(safe_set).map_err(py_err)?,
+            safe_radii,
         };
         Ok(PySafetyFilter {
             inner: smc::SafetyFilter::new(cfg).map_err(py_err)?,
@@ -325,6 +335,8 @@ impl PySafetyFilter {
     /// The planar form: u ∈ R² within the per-axis box [u_min, u_max]², a QP (Clarabel) with
     /// bisection for α*. The arguments are `filter`'s without `ego_dir`, `u_nominal` of shape
     /// (2,). In the result, `a` holds the x components of A_em and `lo`/`hi` are u_min/u_max.
+    /// With safe_set "ellipse" the ellipse is aligned with the ego's heading (`ego_vel`'s
+    /// direction; a standing ego raises ValueError).
     #[pyo3(signature = (ego_pos, ego_vel, others_pos, others_vel, u_nominal, ego_noise_mean=None, ego_noise_cov=None, others_noise_mean=None, others_noise_cov=None, others_acc=None, alpha_nominal=None),
            text_signature = "($self, ego_pos, ego_vel, others_pos, others_vel, u_nominal, ego_noise_mean=None, ego_noise_cov=None, others_noise_mean=None, others_noise_cov=None, others_acc=None, alpha_nominal=None)")]
     #[allow(clippy::too_many_arguments)]
@@ -393,12 +405,17 @@ impl PySafetyFilter {
     fn infeasible(&self) -> &'static str {
         self.inner.config().infeasible.name()
     }
+    /// The safe set's shape (one of SAFE_SETS).
+    #[getter]
+    fn safe_set(&self) -> &'static str {
+        self.inner.config().safe_set.name()
+    }
 
     fn __repr__(&self) -> String {
         let c = self.inner.config();
         format!(
-            "SafetyFilter(r_safe={}, eta={}, dt={}, u_min={}, u_max={}, alpha={}, mode={:?}, chance={:?}, v_min={}, v_max={}, infeasible={:?})",
-            c.r_safe, c.eta, c.dt, c.u_min, c.u_max, c.alpha, c.mode.name(), c.chance.name(), c.v_min, c.v_max, c.infeasible.name()
+            "SafetyFilter(r_safe={}, eta={}, dt={}, u_min={}, u_max={}, alpha={}, mode={:?}, chance={:?}, v_min={}, v_max={}, infeasible={:?}, safe_set={:?})",
+            c.r_safe, c.eta, c.dt, c.u_min, c.u_max, c.alpha, c.mode.name(), c.chance.name(), c.v_min, c.v_max, c.infeasible.name(), c.safe_set.name()
         )
     }
 
@@ -430,5 +447,6 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("FILTER_MODES", names(py, smc::FilterMode::NAMES)?)?;
     m.add("CHANCE_MODES", names(py, smc::ChanceMode::NAMES)?)?;
     m.add("INFEASIBLE_MODES", names(py, smc::InfeasibleMode::NAMES)?)?;
+    m.add("SAFE_SETS", names(py, smc::SafeSet::NAMES)?)?;
     Ok(())
 }

@@ -6,16 +6,18 @@ use serde::Deserialize;
 
 use super::config::{ActionMode, EnvConfig, RewardConfig};
 use crate::error::Result;
-use crate::filter::{ChanceMode, FilterConfig, FilterMode, FilterOverrides};
+use crate::filter::{ChanceMode, FilterConfig, FilterMode, FilterOverrides, SafeSet};
 
 /// The keywords that set the filter: the mode, then settings of the scenario's `filter` table.
-pub const FILTER_KEYWORDS: [&str; 6] = [
+pub const FILTER_KEYWORDS: [&str; 8] = [
     "filter",
     "alpha",
     "eta",
     "r_safe",
     "chance",
     "others_acc_bounds",
+    "safe_set",
+    "safe_radii",
 ];
 /// The keywords that set the env ([`EnvConfig`]).
 pub const ENV_KEYWORDS: [&str; 4] = ["action", "alpha_range", "k_nearest", "reward"];
@@ -34,6 +36,9 @@ pub struct Keywords {
     /// Mode `backup`: the envelope of the other vehicles' accelerations it assumes; absent: the
     /// scenario's.
     pub others_acc_bounds: Option<[f64; 2]>,
+    /// The safe set's shape and the ellipse's semi-axes [r_lon, r_lat]; absent: the scenario's.
+    pub safe_set: Option<String>,
+    pub safe_radii: Option<[f64; 2]>,
     /// The action layout; absent: "accel".
     pub action: Option<String>,
     /// The range of ᾱ under `action="accel_alpha"`; absent: [0, 1].
@@ -56,6 +61,9 @@ impl Keywords {
         if let Some(c) = &self.chance {
             ChanceMode::parse_as("chance", c)?;
         }
+        if let Some(c) = &self.safe_set {
+            SafeSet::parse_as("safe_set", c)?;
+        }
         let overrides = FilterOverrides {
             mode: Some(mode.name().to_string()),
             alpha: self.alpha,
@@ -63,6 +71,8 @@ impl Keywords {
             r_safe: self.r_safe,
             chance: self.chance.clone(),
             others_acc_bounds: self.others_acc_bounds,
+            safe_set: self.safe_set.clone(),
+            safe_radii: self.safe_radii,
             ..FilterOverrides::default()
         };
         overrides.apply(FilterConfig::default())?;
@@ -179,6 +189,28 @@ mod tests {
                     ..Default::default()
                 },
                 "others_acc_bounds",
+            ),
+            (
+                Keywords {
+                    safe_set: Some("square".into()),
+                    ..Default::default()
+                },
+                "safe_set",
+            ),
+            (
+                Keywords {
+                    safe_radii: Some([8.0, 0.0]),
+                    ..Default::default()
+                },
+                "safe_radii",
+            ),
+            (
+                Keywords {
+                    filter: Some("backup".into()),
+                    safe_set: Some("ellipse".into()),
+                    ..Default::default()
+                },
+                "safe_set",
             ),
             (
                 Keywords {

@@ -3,6 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::cbf::{ellipse_matrix, Shape, Vec2};
 pub use super::modes::FilterMode;
 use crate::error::{check_finite, Error, Result};
 
@@ -38,6 +39,20 @@ crate::names::named_enum! {
         /// ū clipped to the bounds: a traditional CBF-QP that fails and hands ū through (the
         /// validity study's "nominal" comparison).
         Nominal = "nominal",
+    }
+}
+
+crate::names::named_enum! {
+    /// The shape of the safe set around each other vehicle (docs/design.md, "The lane-aware
+    /// safe set").
+    #[derive(Default)]
+    pub enum SafeSet: "safe_set" {
+        /// h = ‖Δx‖² − R_safe² (default, the paper's).
+        #[default]
+        Circle = "circle",
+        /// h = ΔxᵀQΔx − 1, Q = t_e t_eᵀ/r_lon² + n_e n_eᵀ/r_lat² in the ego's frame
+        /// (`safe_radii` = [r_lon, r_lat]).
+        Ellipse = "ellipse",
     }
 }
 
@@ -80,7 +95,7 @@ macro_rules! named_settings {
         }
     )*};
 }
-named_settings!(FilterMode, ChanceMode, InfeasibleMode);
+named_settings!(FilterMode, ChanceMode, InfeasibleMode, SafeSet);
 
 /// Generates, from the one list of settings below: [`FilterConfig`] with its `Default`, the
 /// names in order (`FilterConfig::FIELDS`), the finiteness checks of `validate`, and
@@ -174,6 +189,14 @@ filter_settings! {
     /// by braking at least `response_brake` (m/s², positive), the responsibility rule of RSS.
     response_time: f64 = 1.0,
     response_brake: f64 = 4.0,
+    /// The safe set's shape (`circle`, `ellipse`); `ellipse` is refused with mode `backup`,
+    /// whose look-ahead checks circles.
+    safe_set: SafeSet = SafeSet::Circle,
+    /// `safe_set = "ellipse"`: its semi-axes [r_lon, r_lat] (m) along and across the ego's
+    /// direction. r_lon = 8 is the default R_safe (it does not follow `r_safe`); r_lat = 2.5
+    /// keeps the centres of two cars abreast 2.5 m apart (0.7 m between the sides of 1.8 m-wide
+    /// cars) and leaves a car one 3.2 m lane over outside. Unused by the circle.
+    safe_radii: [f64; 2] = [8.0, 2.5],
 }
 
 impl FilterConfig {
@@ -235,6 +258,21 @@ impl FilterConfig {
                 "response_brake > 0",
             ));
         }
+        let [r_lon, r_lat] = self.safe_radii;
+        if !(r_lon.is_finite() && r_lat.is_finite() && r_lon > 0.0 && r_lat > 0.0) {
+            return Err(Error::param(
+                "safe_radii",
+                format!("[{r_lon}, {r_lat}]"),
+                "finite [r_lon, r_lat] with both > 0",
+            ));
+        }
+        if self.safe_set == SafeSet::Ellipse && self.mode == FilterMode::Backup {
+            return Err(Error::param(
+                "safe_set",
+                "\"ellipse\" with mode = \"backup\"",
+                "\"circle\" with mode = \"backup\" (its look-ahead checks circles), or another mode",
+            ));
+        }
         if self.v_min > self.v_max {
             return Err(Error::param(
                 "v_min",
@@ -243,6 +281,15 @@ impl FilterConfig {
             ));
         }
         Ok(())
+    }
+
+    /// The safe set of a call whose ego moves along the unit direction `dir`.
+    #[inline]
+    pub fn shape(&self, dir: &Vec2) -> Shape {
+        match self.safe_set {
+            SafeSet::Circle => Shape::Circle(self.r_safe),
+            SafeSet::Ellipse => Shape::Ellipse(ellipse_matrix(dir, self.safe_radii)),
+        }
     }
 
     /// The look-ahead window in steps: ⌈backup_horizon / Δt⌉.

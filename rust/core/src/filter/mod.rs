@@ -22,8 +22,8 @@ pub mod route;
 pub mod safety;
 
 pub use call::{FilterInput, FilterStep, PlanarStep, Step};
-pub use cbf::{Agent, Mat2, PairTerm, Vec2};
-pub use config::{ChanceMode, FilterConfig, FilterMode, FilterOverrides, InfeasibleMode};
+pub use cbf::{Agent, Mat2, PairTerm, Shape, Vec2};
+pub use config::{ChanceMode, FilterConfig, FilterMode, FilterOverrides, InfeasibleMode, SafeSet};
 pub use lookahead::{AccBounds, Ids};
 pub use modes::{Context, Rule};
 pub use route::{Route, Routes};

@@ -1,11 +1,12 @@
 //! The planar form of the filter (u ∈ R², per-axis bounds [U_min, U_max]; the paper's Theorem 1
 //! before the 1-D reduction): the QP is solved by Clarabel and α* found by bisection on the
 //! monotone feasibility, each step checked exactly by [`qp::planar_feasible`]. Speed limits are
-//! not applied (they are defined along a lane). Not a hot path.
+//! not applied (they are defined along a lane). The ellipse (`safe_set = "ellipse"`) is aligned
+//! with the ego's heading, its velocity's direction. Not a hot path.
 
 use super::call::PlanarStep;
 use super::cbf::{nominal_cost, Agent, Vec2};
-use super::config::{FilterMode, InfeasibleMode};
+use super::config::{FilterConfig, FilterMode, InfeasibleMode, SafeSet};
 use super::qp::{self, QpOutcome, QpProblem};
 use super::safety::SafetyFilter;
 use crate::error::{Error, Result};
@@ -35,13 +36,15 @@ impl SafetyFilter {
                 format!("{} for the planar form", one_of(&names)),
             ));
         }
-        // Terms with dir = x̂ give T and h; A's x component. A's y component is −2Δt·Δy.
-        self.compute_terms(ego, &Vec2::x(), others);
+        let shape = self.cfg.shape(&planar_heading(&self.cfg, ego)?);
+        // Terms with dir = x̂ give T and h; A's x component. The row of u is −2Δt·(½∇h)ᵀ:
+        // −2Δt·Δxᵀ (circle), −2Δt·(QΔx)ᵀ (ellipse).
+        self.compute_terms(ego, &Vec2::x(), others, &shape);
         let dt = self.cfg.dt;
         let rows: Vec<[f64; 2]> = others
             .iter()
             .map(|m| {
-                let d = ego.pos - m.pos;
+                let d = shape.normal(ego.pos - m.pos);
                 [-2.0 * dt * d.x, -2.0 * dt * d.y]
             })
             .collect();
@@ -97,10 +100,28 @@ impl SafetyFilter {
             active: (u - clipped).norm() > 1e-7,
             feasible,
             alpha_dt_exceeds: alpha * dt > 1.0,
-            cost_nominal: nominal_cost(ego, others, terms, clipped, alpha, dt, self.cfg.r_safe),
+            cost_nominal: nominal_cost(ego, others, terms, clipped, alpha, dt, &shape),
             ..PlanarStep::default()
         };
         Ok(step)
+    }
+}
+
+/// The direction the planar form aligns the safe set with: the ego's heading (its velocity's
+/// direction) for the ellipse, which needs a moving ego; x̂ for the circle, which has none.
+fn planar_heading(cfg: &FilterConfig, ego: &Agent) -> Result<Vec2> {
+    if cfg.safe_set == SafeSet::Circle {
+        return Ok(Vec2::x());
+    }
+    let speed = ego.vel.norm();
+    if speed.is_finite() && speed > 1e-9 {
+        Ok(ego.vel / speed)
+    } else {
+        Err(Error::param(
+            "ego_vel",
+            format!("[{}, {}]", ego.vel.x, ego.vel.y),
+            "a moving ego with safe_set = \"ellipse\" in the planar form (its heading aligns the ellipse)",
+        ))
     }
 }
 

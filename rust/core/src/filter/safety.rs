@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 use statrs::distribution::{ContinuousCDF, Normal};
 
 use super::call::{FilterInput, FilterStep};
-use super::cbf::{pair_term, Agent, PairTerm, Vec2};
+use super::cbf::{Agent, PairTerm, Shape, Vec2};
 use super::config::FilterConfig;
 use super::lookahead::{self, AccBounds};
 use super::modes::backup::{lookahead_check, predict};
@@ -117,11 +117,19 @@ impl SafetyFilter {
         self.cfg.effective_bounds(v)
     }
 
-    pub(super) fn compute_terms(&mut self, ego: &Agent, dir: &Vec2, others: &[Agent]) {
-        let (dt, r, kz) = (self.cfg.dt, self.cfg.r_safe, self.kz);
+    /// The terms of ego `ego` moving along `dir` against `others` under `shape` (the set of
+    /// the call: [`FilterConfig::shape`]).
+    pub(super) fn compute_terms(
+        &mut self,
+        ego: &Agent,
+        dir: &Vec2,
+        others: &[Agent],
+        shape: &Shape,
+    ) {
+        let (dt, kz) = (self.cfg.dt, self.kz);
         self.terms.clear();
         self.terms
-            .extend(others.iter().map(|m| pair_term(ego, dir, m, dt, r, kz)));
+            .extend(others.iter().map(|m| shape.term(ego, dir, m, dt, kz)));
     }
 
     /// Whether some backup maneuver is valid at the input's state by its own first action
@@ -147,7 +155,7 @@ impl SafetyFilter {
         dir: &Vec2,
         others: &[Agent],
     ) -> (f64, f64, f64) {
-        self.compute_terms(ego, dir, others);
+        self.compute_terms(ego, dir, others, &self.cfg.shape(dir));
         let (lo, hi) = self.cfg.effective_bounds(ego.vel.dot(dir));
         (qp::alpha_min(&self.terms, lo, hi), lo, hi)
     }

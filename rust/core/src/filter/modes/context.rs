@@ -2,7 +2,7 @@
 //! and the [`Rule`] trait.
 
 use crate::filter::call::{FilterInput, FilterStep};
-use crate::filter::cbf::{nominal_cost, pair_term, Agent, PairTerm, Vec2};
+use crate::filter::cbf::{nominal_cost, Agent, PairTerm, Vec2};
 use crate::filter::config::{FilterConfig, InfeasibleMode};
 use crate::filter::qp::{self, Interval};
 use crate::filter::route::Route;
@@ -124,9 +124,9 @@ impl Context<'_> {
     pub fn with_cost_nominal(&self, step: FilterStep) -> FilterStep {
         let inp = self.input;
         let acc = inp.dir * self.clipped();
-        let (dt, r_safe) = (self.cfg.dt, self.cfg.r_safe);
+        let (dt, shape) = (self.cfg.dt, self.cfg.shape(&inp.dir));
         let cost_nominal =
-            nominal_cost(inp.ego, inp.others, self.terms, acc, step.alpha, dt, r_safe);
+            nominal_cost(inp.ego, inp.others, self.terms, acc, step.alpha, dt, &shape);
         FilterStep {
             cost_nominal,
             ..step
@@ -134,10 +134,11 @@ impl Context<'_> {
     }
 
     /// The pairwise term of an ego `e` moving along `dir` against `m`, with this filter's
-    /// Δt, R_safe and k·z (e.g. at a predicted state).
+    /// Δt, safe set (R_safe, or the ellipse aligned with `dir`) and k·z (e.g. at a predicted
+    /// state).
     #[inline]
     pub fn pair_term(&self, e: &Agent, dir: &Vec2, m: &Agent) -> PairTerm {
-        pair_term(e, dir, m, self.cfg.dt, self.cfg.r_safe, self.kz)
+        self.cfg.shape(dir).term(e, dir, m, self.cfg.dt, self.kz)
     }
 
     /// z = Φ⁻¹(η) (`kz` is k·z).
