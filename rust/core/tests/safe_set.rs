@@ -153,11 +153,14 @@ fn cost_nominal_uses_the_ellipse() {
 // The circle is the ellipse with r_lon = r_lat = R_safe.
 // ---------------------------------------------------------------------------------------------
 
+/// Another vehicle: position, velocity, the Cholesky factor of its covariance, its noise mean.
+type Other = ((f64, f64), (f64, f64), (f64, f64, f64), (f64, f64));
+
 #[derive(Debug, Clone)]
 struct Scene {
     ego_vel: (f64, f64),
     phi: f64,
-    others: Vec<((f64, f64), (f64, f64), (f64, f64, f64), (f64, f64))>,
+    others: Vec<Other>,
     u_nom: (f64, f64),
     alpha: f64,
 }
@@ -220,7 +223,11 @@ fn same_step<U: Copy + std::fmt::Debug>(
         close(e.alpha_min, c.alpha_min, 1e-7, &format!("α*: {what}"));
     }
     close(e.alpha, c.alpha, 1e-7, &format!("α: {what}"));
-    assert_eq!(c.cost_nominal, e.cost_nominal, "cost_nominal: {what}");
+    // At α = α* the set is a single point, on which ū clipped may lie: there the verdict of
+    // cost_nominal is a tie that rounding decides.
+    if c.alpha != c.alpha_min {
+        assert_eq!(c.cost_nominal, e.cost_nominal, "cost_nominal: {what}");
+    }
 }
 
 proptest! {

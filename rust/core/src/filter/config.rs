@@ -196,7 +196,16 @@ filter_settings! {
     /// direction. r_lon = 8 is the default R_safe (it does not follow `r_safe`); r_lat = 2.5
     /// keeps the centres of two cars abreast 2.5 m apart (0.7 m between the sides of 1.8 m-wide
     /// cars) and leaves a car one 3.2 m lane over outside. Unused by the circle.
+    #[serde(deserialize_with = "exact_pair")]
     safe_radii: [f64; 2] = [8.0, 2.5],
+}
+
+/// A pair read from a list of exactly two numbers (a TOML array of three is refused rather than
+/// cut to its first two).
+fn exact_pair<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Result<[f64; 2], D::Error> {
+    let v = Vec::<f64>::deserialize(d)?;
+    <[f64; 2]>::try_from(v.as_slice())
+        .map_err(|_| serde::de::Error::invalid_length(v.len(), &"an array of length 2"))
 }
 
 impl FilterConfig {
