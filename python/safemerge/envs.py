@@ -104,6 +104,9 @@ _DOC = """
     * `alpha`, `eta`, `r_safe`, `chance` ({chance_modes}): override the scenario's filter settings.
     * `others_acc_bounds`: `filter="backup"`'s envelope [lo, hi] (m/s^2, lo <= 0 <= hi) of the
       humans' accelerations; each human's own bounds (its driver model's) are clipped into it.
+    * `safe_set` ("circle" or "ellipse") and `safe_radii` ([r_lon, r_lat], m): the filter's safe
+      set; "ellipse" measures the gap in the ego's frame (not with `filter="backup"`). `cost`
+      stays a centre distance below r_safe whatever the set.
     * `scenario`: an embedded name, a path to a TOML file, or a dict. A dict is a whole scenario
       (the schema in docs/env.md): the fields it leaves out take the built-in defaults, not those
       of the id's scenario.
