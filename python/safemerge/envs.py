@@ -120,8 +120,8 @@ _DOC = """
 
     `info` at every step (`cost` is 1.0 when a distance is below r_safe after the step, else 0.0;
     `cost_nominal` is 1.0 when the policy's own action ū, clipped to the bounds, would have
-    broken the filter's condition at the step's alpha or come within r_safe under the mean
-    one-step prediction, whatever the filter then applied: a cost before the filter;
+    broken the filter's condition at the step's alpha or come inside its safe set (within
+    r_safe; with `safe_set="ellipse"`, inside the ellipse) under the mean one-step prediction, whatever the filter then applied: a cost before the filter;
     `collision_kind` k names the kind of a collision, `safemerge._core.COLLISION_KINDS[k]`:
     "none", "ahead" (the ego hit a vehicle ahead on its path, the ego's responsibility),
     "behind" (hit from behind), "side" (a merge or side contact)):

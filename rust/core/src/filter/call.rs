@@ -90,7 +90,8 @@ pub struct Step<U> {
     pub backup_accepted: bool,
     pub backup_min_distance: f64,
     /// 1.0 when ū itself (clipped to the bounds), applied for the step, would break the filter's
-    /// condition at `alpha` or go within R_safe under the mean one-step prediction
+    /// condition at `alpha` or go inside the safe set (within R_safe; with `safe_set =
+    /// "ellipse"`, inside the ellipse) under the mean one-step prediction
     /// ([`super::cbf::nominal_cost`]); else 0.0. The counterfactual cost of the policy's own
     /// action, where the env's `cost` is the measured one of the applied action.
     pub cost_nominal: f64,

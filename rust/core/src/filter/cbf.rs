@@ -130,7 +130,7 @@ impl Shape {
     }
 }
 
-/// Q = t t_ᵀ/r_lon² + n nᵀ/r_lat² for the unit direction `dir` = t (n ⟂ t), `radii` =
+/// Q = t tᵀ/r_lon² + n nᵀ/r_lat² for the unit direction `dir` = t (n ⟂ t), `radii` =
 /// [r_lon, r_lat].
 pub fn ellipse_matrix(dir: &Vec2, [r_lon, r_lat]: [f64; 2]) -> Mat2 {
     let n = Vec2::new(-dir.y, dir.x);
