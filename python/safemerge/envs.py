@@ -104,6 +104,9 @@ _DOC = """
     * `alpha`, `eta`, `r_safe`, `chance` ({chance_modes}): override the scenario's filter settings.
     * `others_acc_bounds`: `filter="backup"`'s envelope [lo, hi] (m/s^2, lo <= 0 <= hi) of the
       humans' accelerations; each human's own bounds (its driver model's) are clipped into it.
+    * `safe_set` ("circle" or "ellipse") and `safe_radii` ([r_lon, r_lat], m): the filter's safe
+      set; "ellipse" measures the gap in the ego's frame (not with `filter="backup"`). `cost`
+      stays a centre distance below r_safe whatever the set.
     * `scenario`: an embedded name, a path to a TOML file, or a dict. A dict is a whole scenario
       (the schema in docs/env.md): the fields it leaves out take the built-in defaults, not those
       of the id's scenario.
@@ -117,8 +120,8 @@ _DOC = """
 
     `info` at every step (`cost` is 1.0 when a distance is below r_safe after the step, else 0.0;
     `cost_nominal` is 1.0 when the policy's own action ū, clipped to the bounds, would have
-    broken the filter's condition at the step's alpha or come within r_safe under the mean
-    one-step prediction, whatever the filter then applied: a cost before the filter;
+    broken the filter's condition at the step's alpha or come inside its safe set (within
+    r_safe; with `safe_set="ellipse"`, inside the ellipse) under the mean one-step prediction, whatever the filter then applied: a cost before the filter;
     `collision_kind` k names the kind of a collision, `safemerge._core.COLLISION_KINDS[k]`:
     "none", "ahead" (the ego hit a vehicle ahead on its path, the ego's responsibility),
     "behind" (hit from behind), "side" (a merge or side contact)):
