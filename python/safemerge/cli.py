@@ -8,6 +8,7 @@ import sys
 from . import _core
 from ._preflight import PREFLIGHT_ERRORS, refuse_overwrite, require_extra
 from ._registration import ENV_IDS
+from .sumo_env import SUMO_ID
 
 #: Errors found past argparse that are the user's (a scenario, a model file, an existing output,
 #: a missing extra): one line on stderr and exit status 2, as argparse does for a bad flag.
@@ -57,9 +58,11 @@ def _demo(args) -> int:
 
 
 def _render(args) -> int:
+    from .render import check_out, write_gif
+
+    check_out(args.out)
     require_extra("PIL.Image", "render", "safemerge render (writing a GIF)")
     refuse_overwrite([args.out], args.force)
-    from .render import write_gif
 
     path = write_gif(args.out, env_id=args.env, filter=args.filter, policy=args.policy, seed=args.seed, max_steps=args.steps)
     print(f"wrote {path}")
@@ -124,8 +127,9 @@ def main(argv=None) -> int:
     d.add_argument("--seed", type=int, default=0, help="seed of the simulator's noise")
     d.set_defaults(func=_demo)
 
-    r = command("render", "write a GIF of one episode, with time, filter mode, u and α drawn on every frame, and a key to its colours")
-    r.add_argument("--env", default="SafeMerge-v0", choices=list(ENV_IDS), metavar="ID", help=f"a registered env id: {', '.join(ENV_IDS)}")
+    r = command("render", "write a GIF (or animated PNG) of one episode, with time, filter mode, u and α drawn on every frame, and a key to its colours")
+    render_ids = [*ENV_IDS, SUMO_ID]
+    r.add_argument("--env", default="SafeMerge-v0", choices=render_ids, metavar="ID", help=f"a registered env id: {', '.join(render_ids)} (SUMO's traffic: the sumo extra)")
     r.add_argument("--filter", default="adaptive", choices=_core.FILTER_MODES, help="filter mode")
     r.add_argument(
         "--policy", default="random",
@@ -133,7 +137,7 @@ def main(argv=None) -> int:
     )
     r.add_argument("--seed", type=int, default=0, help="seed of the env's start and of the random policy")
     r.add_argument("--steps", type=_count, default=300, help="most steps drawn (the episode may end before)")
-    r.add_argument("--out", default="episode.gif", help="the GIF file to write")
+    r.add_argument("--out", default="episode.gif", help="the file to write: .gif, or .png for an animated PNG")
     r.add_argument("--force", action="store_true", help="overwrite --out if it exists")
     r.set_defaults(func=_render)
 

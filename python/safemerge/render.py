@@ -1,4 +1,5 @@
-"""Episode GIFs from the Rust renderer (Pillow writes the file and draws the text overlay and the key)."""
+"""Episode GIFs (or animated PNGs) from the Rust renderer, or for SafeMerge-SUMO-v0 from
+`safemerge.sumo_render` (Pillow writes the file and draws the text overlay and the key)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import numpy as np
 import gymnasium as gym
 
 from ._preflight import MissingExtra, require_extra
+from .sumo_env import SUMO_ID
 
 
 def _load_policy(name: str) -> tuple[Optional[object], dict]:
@@ -69,10 +71,22 @@ def _font(size: int = 13):
         return ImageFont.load_default()
 
 
-def overlay(frame: np.ndarray, lines: list[str], key: bool = True):
-    """The frame as a PIL image with `lines` of text in a dark box at its top left and, with
-    `key`, the key of its colours and marks in a box at its bottom right (over the grass: the
-    ramp joins from the lower left)."""
+#: The files `write_gif` writes, by suffix: an animated GIF or an animated PNG.
+FORMATS = (".gif", ".png")
+
+
+def check_out(path) -> Path:
+    """`path` as a Path, when its suffix is one of `FORMATS`; else ValueError naming `--out`."""
+    path = Path(path)
+    if path.suffix.lower() not in FORMATS:
+        raise ValueError(f"invalid value for `--out`: {str(path)!r} (expected a file ending in {' or '.join(FORMATS)})")
+    return path
+
+
+def overlay(frame: np.ndarray, lines: list[str], key: Optional[list] = KEY):
+    """The frame as a PIL image with `lines` of text in a dark box at its top left and `key`
+    (rows of label and colour, as `KEY`; None: no key) in a box at its bottom right (over the
+    grass: the ramp joins from the lower left)."""
     from PIL import Image, ImageDraw
 
     image = Image.fromarray(frame)
@@ -83,17 +97,17 @@ def overlay(frame: np.ndarray, lines: list[str], key: bool = True):
     draw.rectangle((left - 5, top - 4, right + 5, bottom + 4), fill=(0, 0, 0, 150))
     draw.multiline_text((8, 6), text, font=font, fill=(255, 255, 255, 255), spacing=3)
     if key:
-        _draw_key(draw, image.size)
+        _draw_key(draw, image.size, key)
     return image
 
 
-def _draw_key(draw, size: tuple[int, int]) -> None:
+def _draw_key(draw, size: tuple[int, int], key: list) -> None:
     font = _font(11)
     row, swatch, pad = 13, 10, 5
-    width = max(draw.textlength(label, font=font) for label, _ in KEY) + swatch + 3 * pad
-    x0, y0 = size[0] - width - 4, size[1] - row * len(KEY) - 2 * pad - 4
+    width = max(draw.textlength(label, font=font) for label, _ in key) + swatch + 3 * pad
+    x0, y0 = size[0] - width - 4, size[1] - row * len(key) - 2 * pad - 4
     draw.rectangle((x0, y0, size[0] - 4, size[1] - 4), fill=(0, 0, 0, 150))
-    for i, (label, colour) in enumerate(KEY):
+    for i, (label, colour) in enumerate(key):
         y = y0 + pad + i * row
         box = (x0 + pad, y + 1, x0 + pad + swatch, y + 1 + swatch)
         if colour is None:  # a ring
@@ -114,26 +128,31 @@ def _caption(t: float, filter: str, info: Optional[dict]) -> list[str]:
 
 
 def write_gif(path, env_id: str = "SafeMerge-v0", filter: str = "adaptive", policy: str = "random", seed: int = 0, max_steps: int = 300) -> Path:
-    """One episode as an animated GIF with a text overlay (time, filter mode, applied u, α) and the
-    key of the picture's colours and marks (`KEY`). A
+    """One episode as an animated GIF (or, for a path ending in .png, an animated PNG) with a text
+    overlay (time, filter mode, applied u, α) and the key of the picture's colours and marks
+    (`KEY`; SafeMerge-SUMO-v0: `safemerge.sumo_render.KEY`), one frame per step. A
     trained model (its .zip or run folder) runs with the env keywords it was trained with
     (`config.json` beside it), the filter mode excepted."""
+    path = check_out(path)
     require_extra("PIL.Image", "render", "writing a GIF")
+    key = KEY
+    if env_id == SUMO_ID:
+        require_extra("libsumo", "sumo", f"rendering {SUMO_ID}")
+        from .sumo_render import KEY as key
     model, env_kwargs = _load_policy(policy)
     env = gym.make(env_id, filter=filter, render_mode="rgb_array", **env_kwargs)
     env.action_space.seed(seed)
     act = _policy(policy, model, env)
     dt = env.unwrapped.filter_config["dt"]
     obs, _ = env.reset(seed=seed)
-    frames = [overlay(env.render(), _caption(0.0, filter, None))]
+    frames = [overlay(env.render(), _caption(0.0, filter, None), key)]
     for step in range(1, max_steps + 1):
         obs, _, term, trunc, info = env.step(act(obs))
-        frames.append(overlay(env.render(), _caption(step * dt, filter, info)))
+        frames.append(overlay(env.render(), _caption(step * dt, filter, info), key))
         if term or trunc:
             break
     frame_ms = round(1000 / env.metadata["render_fps"])  # one frame per env step of dt
     env.close()
-    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     frames[0].save(path, save_all=True, append_images=frames[1:], duration=frame_ms, loop=0)
     return path

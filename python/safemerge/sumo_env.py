@@ -5,8 +5,9 @@ and the traffic demand are SUMO's, run in-process through `libsumo` (`pip instal
 'safemerge[sumo]'`). The ego enters from the ramp; the agent's action is the nominal acceleration
 u_bar, and the project's standalone filter (`safemerge.SafetyFilter`) computes the applied u, as
 in `SafeMerge-v0`, whose action, observation layout, reward and `info` keys this env keeps.
-Safety is judged by the project's own centre-distance check after every step, not by SUMO.
-docs/sumo.md describes the env, its keywords and the mapping of SUMO's positions and angles.
+Safety is judged by the project's own check after every step, not by SUMO: a collision is the
+overlap of two bodies (oriented rectangles, `safemerge.boxes`), the cost a centre distance below
+R_safe. docs/sumo.md describes the env, its keywords and the mapping of SUMO's positions and angles.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from gymnasium import spaces
 from gymnasium.error import ResetNeeded
 
 from . import _core
+from .boxes import overlaps
 from ._config import CORE_KEYWORDS, core_configs
 
 #: The network's folder: plain-XML sources, the generated merge.net.xml, the netconvert command.
@@ -42,7 +44,7 @@ ROUTES = {"ego": "ramp merge_zone main_down", "main": "main_up merge_zone main_d
 
 #: The vehicle type's attributes a driver class of `population` may set (SUMO's vType attribute
 #: names; the car-following model is Krauss, the lane-change model LC2013). Length 5 m and width
-#: 1.8 m are fixed: the project's collision distance is its vehicle length.
+#: 1.8 m are fixed: every body of the collision check is the same car.
 POPULATION_KEYS = ("weight", "lcCooperative", "lcCooperativeSpeed", "lcAssertive", "lcSpeedGain", "sigma", "speedDev", "speedFactor", "tau", "accel", "decel", "minGap")
 
 #: The default population of main-road and ramp drivers: weights (probabilities), cooperativeness
@@ -66,7 +68,7 @@ DEFAULTS: dict[str, Any] = {
     "warmup": 30.0,  # simulated seconds of traffic before the ego enters
     "noise_std": 0.2,  # per-axis std (m/s) of the others' velocities the filter assumes
     "sensing_range": 100.0,  # vehicles within this centre distance are the filter's and the observation's
-    "collision_distance": None,  # None: the project's vehicle length (5 m)
+    "collision_distance": None,  # None: the bodies' overlap; a number: centre distance below it (the circle)
     "lanechange_duration": 2.0,  # s a lane change takes (SUMO's --lanechange.duration)
     "sumo_args": (),  # further sumo options, appended to the env's
 }
@@ -221,18 +223,19 @@ class SafeMergeSumoEnv(gym.Env):
     `gymnasium.make_vec("SafeMerge-SUMO-v0", num_envs=N)` runs N processes.
     """
 
-    metadata = {"render_modes": [], "render_fps": 10}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
     def __init__(self, render_mode: Optional[str] = None, **keywords: Any):
-        if render_mode is not None:
-            raise _bad("render_mode", render_mode, "None (SafeMerge-SUMO-v0 does not render yet)")
+        if render_mode not in (None, "rgb_array"):
+            raise _bad("render_mode", render_mode, "'rgb_array' or None")
         f, e, own = check_sumo_keywords(keywords)
         base = _core.load_scenario("random")
         self.filter_config = {**base["filter"], **f}
         self.env_config = e
         self.options = own
         self.vehicle_length = float(base["road"]["vehicle_length"])
-        self.collision_distance = own["collision_distance"] or self.vehicle_length
+        #: None: a collision is two bodies overlapping; a distance: two centres closer than it.
+        self.collision_distance = own["collision_distance"]
         self.r_safe = float(self.filter_config["r_safe"])
         self.dt = float(self.filter_config["dt"])
         self._filter = _core.SafetyFilter(**self.filter_config)
@@ -242,7 +245,9 @@ class SafeMergeSumoEnv(gym.Env):
         n_obs = len(_core.OBS_EGO_FIELDS) + len(_core.OBS_VEHICLE_FIELDS) * self._k
         self.action_space = spaces.Box(-1.0, 1.0, (self._action_dim,), np.float32)
         self.observation_space = spaces.Box(-1.0, 1.0, (n_obs,), np.float32)
-        self.render_mode = None
+        self.render_mode = render_mode
+        self._lanes: Optional[list] = None  # the network's lane shapes, read at the first rendered reset
+        self._filter_state = (False, True)  # the last step's (filter active, feasible), for the picture
         self._sumo = None
         self._routes: Optional[_RouteFile] = None
         self._needs_reset = True
@@ -308,54 +313,54 @@ class SafeMergeSumoEnv(gym.Env):
         tc = ls.constants
         ls.vehicle.subscribeContext(
             EGO, tc.CMD_GET_VEHICLE_VARIABLE, self.options["sensing_range"] + self.vehicle_length,
-            [tc.VAR_POSITION, tc.VAR_ANGLE, tc.VAR_SPEED, tc.VAR_LANE_ID],
+            [tc.VAR_POSITION, tc.VAR_ANGLE, tc.VAR_SPEED, tc.VAR_LANE_ID, tc.VAR_LENGTH, tc.VAR_WIDTH],
         )
-        ls.vehicle.subscribe(EGO, [tc.VAR_POSITION, tc.VAR_ANGLE, tc.VAR_SPEED, tc.VAR_LANE_ID, tc.VAR_DISTANCE, tc.VAR_LANEPOSITION])
+        ls.vehicle.subscribe(EGO, [tc.VAR_POSITION, tc.VAR_ANGLE, tc.VAR_SPEED, tc.VAR_LANE_ID, tc.VAR_LENGTH, tc.VAR_WIDTH, tc.VAR_DISTANCE, tc.VAR_LANEPOSITION])
 
     def _read(self) -> dict:
         """The state after a SUMO step: the ego's and the sensed others' centres (front bumper
-        minus half the length along the heading) and velocity vectors (speed along the heading;
-        SUMO's angle is navigational, degrees clockwise from north: heading (sin, cos))."""
+        minus half their length along the heading), headings (SUMO's angle is navigational,
+        degrees clockwise from north: heading (sin, cos)), velocity vectors (speed along the
+        heading) and bodies' lengths and widths."""
         ls, tc = self._sumo, self._sumo.constants
-        half = self.vehicle_length / 2.0
         me = ls.vehicle.getSubscriptionResults(EGO)
         if not me:  # the ego left the network (past main_down's end)
             return {**self._state, "gone": True}
 
-        def centre(r):
+        def body(r):
             a = math.radians(r[tc.VAR_ANGLE])
             d = np.array([math.sin(a), math.cos(a)])
             x, y = r[tc.VAR_POSITION]
-            return np.array([x, y]) - half * d, d * r[tc.VAR_SPEED]
+            return np.array([x, y]) - 0.5 * r[tc.VAR_LENGTH] * d, d, d * r[tc.VAR_SPEED], (r[tc.VAR_LENGTH], r[tc.VAR_WIDTH])
 
-        pe, ve = centre(me)
-        speed = me[tc.VAR_SPEED]
-        heading = ve / speed if speed > 1e-9 else np.array([math.sin(math.radians(me[tc.VAR_ANGLE])), math.cos(math.radians(me[tc.VAR_ANGLE]))])
+        pe, heading, ve, size = body(me)
         ctx = ls.vehicle.getContextSubscriptionResults(EGO) or {}
-        ids, pos, vel, lanes = [], [], [], []
+        ids, pos, dirs, vel, sizes, lanes = [], [], [], [], [], []
         for vid, r in ctx.items():
             if vid == EGO:
                 continue
-            p, v = centre(r)
+            p, d, v, wh = body(r)
             if np.hypot(*(p - pe)) > self.options["sensing_range"]:
                 continue
             if vid not in self._ids:
                 self._ids[vid] = len(self._ids)
             ids.append(self._ids[vid])
             pos.append(p)
+            dirs.append(d)
             vel.append(v)
+            sizes.append(wh)
             lanes.append(r[tc.VAR_LANE_ID])
         order = np.argsort(ids, kind="stable")
         pos = np.array(pos).reshape(-1, 2)[order]
-        vel = np.array(vel).reshape(-1, 2)[order]
         dist = np.hypot(*(pos - pe).T) if len(pos) else np.zeros(0)
         lane = me[tc.VAR_LANE_ID]
         return {
-            "gone": False, "pos": pe, "vel": ve, "dir": heading, "v": speed, "lane": lane,
+            "gone": False, "pos": pe, "vel": ve, "dir": heading, "v": me[tc.VAR_SPEED], "size": size, "lane": lane,
             "lane_pos": me[tc.VAR_LANEPOSITION], "s": self._s0 + me[tc.VAR_DISTANCE],
-            "ids": np.array(ids, dtype=np.int64)[order], "others_pos": pos, "others_vel": vel,
-            "others_lane": [lanes[i] for i in order], "distances": dist,
-            "lat": ls.vehicle.getLateralLanePosition(EGO),
+            "ids": np.array(ids, dtype=np.int64)[order], "others_pos": pos,
+            "others_dir": np.array(dirs).reshape(-1, 2)[order], "others_vel": np.array(vel).reshape(-1, 2)[order],
+            "others_size": np.array(sizes).reshape(-1, 2)[order], "others_lane": [lanes[i] for i in order],
+            "distances": dist, "lat": ls.vehicle.getLateralLanePosition(EGO),
         }
 
     # ---- Gymnasium -------------------------------------------------------------------------------
@@ -374,7 +379,12 @@ class SafeMergeSumoEnv(gym.Env):
         self._insert_ego(s, v)
         self._filter.reset()
         self._prev_u = 0.0
+        self._filter_state = (False, True)
         self.sumo_collisions = 0
+        if self.render_mode is not None and self._lanes is None:
+            from .sumo_render import network
+
+            self._lanes = network(ls)
         self._state = self._read()
         self._needs_reset = False
         return self._observe(), {}
@@ -425,13 +435,16 @@ class SafeMergeSumoEnv(gym.Env):
             raise RuntimeError("the ego left SUMO's network before the episode ended")
         d = st["distances"]
         min_distance = float(d.min()) if len(d) else math.inf
-        collision = min_distance < self.collision_distance
-        kind = self._contact(int(np.argmin(d))) if collision else 0
+        hits = self._touching()
+        collision = bool(hits.any())
+        # Of several bodies touched, the nearest centre's classifies the collision.
+        kind = self._contact(int(np.argmin(np.where(hits, d, np.inf)))) if collision else 0
         merged = st["lane"] != ACCEL_LANE and not st["lane"].startswith((RAMP, ":")) and abs(st["lat"]) < 0.1
         success = merged and not collision
         terminated = collision or success or failed
         reward = self._reward(u, u_nom, st["v"], collision, success)
         self._prev_u = u
+        self._filter_state = (bool(res.active), bool(res.feasible))
         self._needs_reset = terminated
         info = {
             "u_nominal": u_nom, "u_safe": u, "alpha": float(res.alpha), "alpha_min": float(res.alpha_min),
@@ -442,6 +455,16 @@ class SafeMergeSumoEnv(gym.Env):
             "collision": collision, "collision_kind": kind, "success": success,
         }
         return self._observe(), reward, terminated, False, info
+
+    def _touching(self) -> np.ndarray:
+        """Per sensed vehicle: whether it collides with the ego, i.e. their bodies (SUMO's length
+        and width about the centre, along the heading) overlap; with `collision_distance` set,
+        whether the centres are closer than it instead."""
+        st = self._state
+        if self.collision_distance is not None:
+            return st["distances"] < self.collision_distance
+        size = st["others_size"]
+        return overlaps(st["pos"], st["dir"], *st["size"], st["others_pos"], st["others_dir"], size[:, 0], size[:, 1])
 
     def _contact(self, i: int) -> int:
         """`collision_kind` of a collision with sensed vehicle i (`_core.COLLISION_KINDS`): "ahead"
@@ -484,6 +507,18 @@ class SafeMergeSumoEnv(gym.Env):
             dv = st["others_vel"][i] - st["vel"]
             obs[4 + 5 * slot : 9 + 5 * slot] = [dp[0] / pos, dp[1] / pos, dv[0] / _core.VEL_SCALE, dv[1] / _core.VEL_SCALE, 1.0]
         return np.clip(obs, -1.0, 1.0)
+
+    def render(self):
+        """With render_mode "rgb_array": the last state as a top-down picture (HEIGHT x WIDTH x 3
+        uint8, `safemerge.sumo_render`), the ego coloured by the last step's filter."""
+        if self.render_mode is None:
+            gym.logger.warn("SafeMerge-SUMO-v0 was made without render_mode: make it with render_mode='rgb_array' to render")
+            return None
+        if not self._state:
+            raise ResetNeeded("Cannot call env.render() before calling env.reset()")
+        from .sumo_render import draw, ego_colour
+
+        return draw(self._lanes, self._state, self.r_safe, ego_colour(*self._filter_state), ACCEL_LANE)
 
     @property
     def sumo(self):
