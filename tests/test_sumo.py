@@ -230,3 +230,113 @@ def test_evaluate_takes_the_sumo_env(monkeypatch, tmp_path):
         evaluate(["constant"], env="SafeMerge-SUMO-v0", ray=True)
     with pytest.raises(SystemExit):
         main(["--env", "SafeMerge-SUMO", "--episodes", "1"])
+
+
+@pytest.mark.parametrize("collision_distance", [None, 5.0])
+def test_a_car_passing_on_the_next_lane(collision_distance):
+    """A main-road car passes the ego on the lane beside the acceleration lane, 3.2 m to the side,
+    5 m/s faster. The centres come closer than a car's length (5 m) and inside R_safe, but the
+    1.8 m wide bodies keep 1.4 m apart: no collision. The centre-distance check of
+    `collision_distance` = 5 counts it, as a "side" collision."""
+    env = _lone_ego(filter="none", ego_s=(-20, -20), collision_distance=collision_distance)
+    env.reset(seed=0)
+    u = env.unwrapped
+    ls = u.sumo
+    ls.vehicle.setLaneChangeMode("ego", 0)  # the ego stays beside the passing car
+    front = u.state()["pos"][0] - 15.0 + 2.5 + 600.0  # 15 m behind the ego; main_up starts at x = -600
+    ls.vehicle.add("p", "main", typeID="average", departLane="0", departPos=str(front), departSpeed="25")
+
+    def each(k):
+        if k == 1:
+            ls.vehicle.setSpeedMode("p", 0)
+            ls.vehicle.setLaneChangeMode("p", 0)
+        if "p" in ls.vehicle.getIDList():
+            ls.vehicle.setSpeed("p", 25.0)
+
+    infos = []
+    action = sm.policies.Scales.of().to_action(np.zeros(1))[0]  # u_bar = 0: the ego keeps 20 m/s
+    for k in range(60):
+        each(k)
+        *_, terminated, truncated, info = env.step(action)
+        infos.append(info)
+        if terminated or truncated:
+            break
+    closest = min(i["min_distance"] for i in infos)
+    assert closest < 5.0 and max(i["cost"] for i in infos) == 1.0
+    assert env.unwrapped.sumo_collisions == 0
+    if collision_distance is None:
+        assert len(infos) == 60 and not any(i["collision"] for i in infos)
+        assert 3.2 - 1e-6 <= closest < 3.3
+        assert ls.vehicle.getPosition("p")[0] > u.state()["pos"][0] + 5.0  # it has passed
+    else:
+        assert infos[-1]["collision"] and KINDS[infos[-1]["collision_kind"]] == "side"
+    env.close()
+
+
+def _frame_of(env):
+    frame = env.render()
+    assert frame.shape == (240, 800, 3) and frame.dtype == np.uint8
+    return frame
+
+
+def test_render_draws_the_ego_and_the_others_where_sumo_has_them():
+    """The picture: the ego (blue: the filter lets u_bar through) a third from the left at its
+    5 m x 1.8 m size (20 x 7 px at 4 px/m), a passing car in the others' colour 3.2 m (13 px)
+    above it; render before reset refuses."""
+    from safemerge.render import EGO_COLOURS, OTHERS_COLOUR
+
+    env = _lone_ego(filter="none", ego_s=(-20, -20), render_mode="rgb_array")
+    with pytest.raises(gym.error.ResetNeeded):
+        env.render()
+    env.reset(seed=0)
+    ls = env.unwrapped.sumo
+    ls.vehicle.setLaneChangeMode("ego", 0)
+    front = env.unwrapped.state()["pos"][0] + 2.5 + 600.0  # beside the ego
+    ls.vehicle.add("p", "main", typeID="average", departLane="0", departPos=str(front), departSpeed="20")
+    env.step(sm.policies.Scales.of().to_action(np.zeros(1))[0])
+    frame = _frame_of(env)
+    blue = next(iter(EGO_COLOURS.values()))
+    ys, xs = np.nonzero((frame == blue).all(axis=-1))
+    body = (abs(xs - 800 / 3) < 12) & (abs(ys - np.median(ys)) < 8)  # not its R_safe/2 ring (16 px)
+    ys, xs = ys[body], xs[body]
+    assert 90 <= len(ys) <= 140  # the body's inside (20 x 7 px, less its blended edge)
+    assert abs(xs.mean() - 800 / 3) < 1.5 and xs.max() - xs.min() >= 17 and ys.max() - ys.min() <= 7
+    oy, ox = np.nonzero((frame == OTHERS_COLOUR).all(axis=-1))
+    beside = (abs(ox - xs.mean()) < 12) & (oy < ys.min())
+    assert beside.sum() >= 80 and abs(oy[beside].mean() - ys.mean() + 12.8) < 1.5
+    env.close()
+
+
+@pytest.mark.parametrize("suffix", [".gif", ".png"])
+def test_safemerge_render_writes_a_sumo_episode(tmp_path, suffix):
+    """`safemerge render --env SafeMerge-SUMO-v0`: one frame per step and the start's."""
+    PIL = pytest.importorskip("PIL.Image")
+    from safemerge.cli import main
+
+    out = tmp_path / f"sumo{suffix}"
+    assert main(["render", "--env", "SafeMerge-SUMO-v0", "--filter", "backup", "--steps", "4", "--seed", "3", "--out", str(out)]) == 0
+    with PIL.open(out) as im:
+        assert im.format == suffix[1:].upper() and im.n_frames == 5 and im.size == (800, 240)
+    assert out.stat().st_size > 1000
+
+
+@pytest.mark.parametrize(
+    "argv, name",
+    [
+        (["--out", "sumo.jpg"], "--out"),
+        (["--env", "SafeMerge-SUMO"], "--env"),
+        (["--steps", "-1"], "--steps"),
+        (["--filter", "circle"], "--filter"),
+        (["--policy", "no/such/model.zip"], "policy"),
+    ],
+)
+def test_safemerge_render_names_a_bad_argument(tmp_path, capsys, argv, name):
+    from safemerge.cli import main
+
+    full = ["render", "--env", "SafeMerge-SUMO-v0", "--steps", "2", "--out", str(tmp_path / "x.gif"), *argv]
+    with pytest.raises(SystemExit) as exit:
+        main(full)
+    assert exit.value.code == 2
+    err = capsys.readouterr().err
+    assert name in err and argv[1] in err
+    assert list(tmp_path.iterdir()) == []
