@@ -304,6 +304,7 @@ def test_render_draws_the_ego_and_the_others_where_sumo_has_them():
     oy, ox = np.nonzero((frame == OTHERS_COLOUR).all(axis=-1))
     beside = (abs(ox - xs.mean()) < 12) & (oy < ys.min())
     assert beside.sum() >= 80 and abs(oy[beside].mean() - ys.mean() + 12.8) < 1.5
+    assert "white tick: end of the acceleration lane" in dict(env.unwrapped.render_key)  # the GIF's key
     env.close()
 
 

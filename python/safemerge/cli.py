@@ -62,6 +62,8 @@ def _render(args) -> int:
 
     check_out(args.out)
     require_extra("PIL.Image", "render", "safemerge render (writing a GIF)")
+    if args.env == SUMO_ID:
+        require_extra("libsumo", "sumo", f"safemerge render --env {SUMO_ID}")
     refuse_overwrite([args.out], args.force)
 
     path = write_gif(args.out, env_id=args.env, filter=args.filter, policy=args.policy, seed=args.seed, max_steps=args.steps)

@@ -10,7 +10,6 @@ import numpy as np
 import gymnasium as gym
 
 from ._preflight import MissingExtra, require_extra
-from .sumo_env import SUMO_ID
 
 
 def _load_policy(name: str) -> tuple[Optional[object], dict]:
@@ -130,17 +129,14 @@ def _caption(t: float, filter: str, info: Optional[dict]) -> list[str]:
 def write_gif(path, env_id: str = "SafeMerge-v0", filter: str = "adaptive", policy: str = "random", seed: int = 0, max_steps: int = 300) -> Path:
     """One episode as an animated GIF (or, for a path ending in .png, an animated PNG) with a text
     overlay (time, filter mode, applied u, α) and the key of the picture's colours and marks
-    (`KEY`; SafeMerge-SUMO-v0: `safemerge.sumo_render.KEY`), one frame per step. A
+    (`KEY`, or the env's own `render_key`: SafeMerge-SUMO-v0's), one frame per step. A
     trained model (its .zip or run folder) runs with the env keywords it was trained with
     (`config.json` beside it), the filter mode excepted."""
     path = check_out(path)
     require_extra("PIL.Image", "render", "writing a GIF")
-    key = KEY
-    if env_id == SUMO_ID:
-        require_extra("libsumo", "sumo", f"rendering {SUMO_ID}")
-        from .sumo_render import KEY as key
     model, env_kwargs = _load_policy(policy)
     env = gym.make(env_id, filter=filter, render_mode="rgb_array", **env_kwargs)
+    key = getattr(env.unwrapped, "render_key", KEY)
     env.action_space.seed(seed)
     act = _policy(policy, model, env)
     dt = env.unwrapped.filter_config["dt"]

@@ -521,14 +521,22 @@ class SafeMergeSumoEnv(gym.Env):
         return draw(self._lanes, self._state, self.r_safe, ego_colour(*self._filter_state), ACCEL_LANE)
 
     @property
+    def render_key(self) -> list:
+        """The key of the picture's colours and marks (`safemerge.render.overlay` draws it)."""
+        from .sumo_render import KEY
+
+        return KEY
+
+    @property
     def sumo(self):
         """The `libsumo` module driving this env's simulation (None before the first reset): for
         hand-set episodes, e.g. `env.unwrapped.sumo.vehicle.add(...)` after `reset`."""
         return self._sumo
 
     def state(self) -> dict:
-        """The last state read from SUMO: the ego's centre, velocity and heading, its lane, path
-        coordinate s, the sensed others (stable int ids, centres, velocities, lanes, distances)."""
+        """The last state read from SUMO: the ego's centre, velocity, heading and size (length,
+        width), its lane, path coordinate s, the sensed others (stable int ids, centres,
+        headings, velocities, sizes, lanes, centre distances)."""
         return {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in self._state.items()}
 
     def close(self):

@@ -82,4 +82,4 @@ def draw(lanes, state: dict, r_safe: float, colour, wall: str) -> np.ndarray:
         pen.polygon(px(corners(p, d, length, width)), fill=fill)
         (cx, cy), = px(p)
         pen.ellipse((cx - ring, cy - ring, cx + ring, cy + ring), outline=fill, width=round(1.5 * SUPERSAMPLE))
-    return np.asarray(image.resize((WIDTH, HEIGHT), Image.LANCZOS))
+    return np.asarray(image.resize((WIDTH, HEIGHT), Image.BOX))  # BOX: a uniform inside keeps its colour
