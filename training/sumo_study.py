@@ -1,7 +1,7 @@
 """SafeMerge-SUMO-v0's table: baselines x filter modes, seeded episodes, and the step's cost against
 SafeMerge-v0 in the same run (docs/sumo.md, "Measured").
 
-    python training/sumo_study.py --episodes 500 --rust --workers 2 --out runs/sumo_study.json
+    python training/sumo_study.py --episodes 200 --rust --workers 1 --out runs/sumo_study_200.json
 
 Episode k of every cell is reset with seed k (`--seed`). One worker process per cell at a time
 (libsumo runs one simulation per process). `training/evaluate.py --env SafeMerge-SUMO-v0` runs
@@ -17,6 +17,7 @@ import math
 import multiprocessing as mp
 import time
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 
@@ -25,16 +26,17 @@ MODES = ("none", "adaptive", "backup")
 SUMO = "SafeMerge-SUMO-v0"
 
 
-def run_cell(env_id: str, policy: str, mode: str, episodes: int, seed: int = 0) -> dict:
+def run_cell(env_id: str, policy: str, mode: str, episodes: int, seed: int = 0, collision_distance: Optional[float] = None) -> dict:
     """`episodes` episodes (episode k seeded seed + k) of baseline `policy` behind filter `mode` in
     `env_id`: the evaluation's metrics (`safemerge.episodes.cell_metrics`) plus the collision
-    split and, in SUMO, the failed merges and SUMO's own collision reports."""
+    split and, in SUMO, the failed merges and SUMO's own collision reports. `collision_distance`:
+    SafeMerge-SUMO-v0's keyword (None: the bodies' overlap)."""
     import safemerge  # noqa: F401
     from safemerge.episodes import EGO_RESPONSIBLE, cell_metrics, run_episodes, run_sumo_episodes
     from safemerge.policies import baseline
 
     pol = baseline(policy, seed=seed)
-    r = run_sumo_episodes(pol, mode, episodes, seed) if env_id == SUMO else run_episodes(pol, mode, episodes, seed)
+    r = run_sumo_episodes(pol, mode, episodes, seed, collision_distance=collision_distance) if env_id == SUMO else run_episodes(pol, mode, episodes, seed)
     row = {"env": env_id, **cell_metrics(policy, mode, r)}
     row["ahead"] = float((r["collision_kind"] == EGO_RESPONSIBLE).mean())
     row["other"] = float((r["collision"] & (r["collision_kind"] != EGO_RESPONSIBLE)).mean())
@@ -116,10 +118,14 @@ def main() -> None:
     p.add_argument("--modes", default=",".join(MODES))
     p.add_argument("--cost-steps", type=int, default=3000, help="steps of the step-cost measurement (0: skip)")
     p.add_argument("--vec", default="2,4", help="make_vec sizes whose throughput to measure ('' to skip)")
+    p.add_argument(
+        "--collision-distance", type=float, default=None,
+        help="SafeMerge-SUMO-v0's collision_distance: a collision is two centres closer than this (5: the Rust env's check) instead of two bodies overlapping",
+    )
     p.add_argument("--out", type=Path, default=None, help="a JSON file for the rows and measurements")
     a = p.parse_args()
     envs = [SUMO] + (["SafeMerge-v0"] if a.rust else [])
-    cells = [(env, pol, mode, a.episodes, a.seed) for env in envs for pol in a.policies.split(",") for mode in a.modes.split(",")]
+    cells = [(env, pol, mode, a.episodes, a.seed, a.collision_distance if env == SUMO else None) for env in envs for pol in a.policies.split(",") for mode in a.modes.split(",")]
     ctx = mp.get_context("spawn")
     with ctx.Pool(a.workers, maxtasksperchild=1) as pool:
         rows = pool.starmap(run_cell, cells)
@@ -133,7 +139,7 @@ def main() -> None:
     if a.out is not None:
         a.out.parent.mkdir(parents=True, exist_ok=True)
         clean = [{k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()} for r in rows]
-        a.out.write_text(json.dumps({"rows": clean, "step_us": cost, "vec_steps_per_s": vec}, indent=1))
+        a.out.write_text(json.dumps({"rows": clean, "step_us": cost, "vec_steps_per_s": vec, "collision_distance": a.collision_distance}, indent=1))
 
 
 if __name__ == "__main__":
