@@ -62,13 +62,17 @@ def _lone_ego(**kw):
 @pytest.mark.parametrize("mode", ["none", "backup"])
 def test_full_throttle_into_a_slower_leader(mode):
     """Full throttle behind a leader at 6 m/s on the ramp: without the filter the project's check
-    reports a collision with the vehicle ahead (SUMO reports it too); behind the backup filter none."""
+    reports a collision with the vehicle ahead, in the step SUMO first reports it; behind the
+    backup filter none."""
     env = _lone_ego(filter=mode, ego_s=(-220, -220))
     env.reset(seed=0)
     ls = env.unwrapped.sumo
     ls.vehicle.add("lead", "ramp", typeID="average", departLane="0", departPos=str(ls.vehicle.getLanePosition("ego") + 110), departSpeed="6")
 
+    reported = []  # SUMO's count of ego collisions before each step
+
     def hold(k):
+        reported.append(env.unwrapped.sumo_collisions)
         if k == 1:
             ls.vehicle.setSpeedMode("lead", 0)
             ls.vehicle.setSpeed("lead", 6.0)
@@ -77,7 +81,7 @@ def test_full_throttle_into_a_slower_leader(mode):
     if mode == "none":
         assert terminated and info["collision"] and KINDS[info["collision_kind"]] == "ahead"
         assert info["min_distance"] < 5.0 and info["cost"] == 1.0 and reward < -5.0
-        assert env.unwrapped.sumo_collisions >= 1
+        assert reported[-1] == 0 and env.unwrapped.sumo_collisions == 1
     else:
         assert not info["collision"] and env.unwrapped.sumo_collisions == 0
     env.close()
