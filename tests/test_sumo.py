@@ -339,9 +339,9 @@ def test_safemerge_render_names_a_bad_argument(tmp_path, capsys, argv, name):
     from safemerge.cli import main
 
     full = ["render", "--env", "SafeMerge-SUMO-v0", "--steps", "2", "--out", str(tmp_path / "x.gif"), *argv]
-    with pytest.raises(SystemExit) as exit:
+    with pytest.raises(SystemExit) as stop:
         main(full)
-    assert exit.value.code == 2
+    assert stop.value.code == 2
     err = capsys.readouterr().err
     assert name in err and argv[1] in err
     assert list(tmp_path.iterdir()) == []
