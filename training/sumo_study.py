@@ -26,18 +26,19 @@ MODES = ("none", "adaptive", "backup")
 SUMO = "SafeMerge-SUMO-v0"
 
 
-def run_cell(env_id: str, policy: str, mode: str, episodes: int, seed: int = 0, collision_distance: Optional[float] = None) -> dict:
+def run_cell(env_id: str, policy: str, mode: str, episodes: int, seed: int = 0, sumo_keywords: Optional[dict] = None) -> dict:
     """`episodes` episodes (episode k seeded seed + k) of baseline `policy` behind filter `mode` in
     `env_id`: the evaluation's metrics (`safemerge.episodes.cell_metrics`) plus the collision
-    split and, in SUMO, the failed merges and SUMO's own collision reports. `collision_distance`:
-    SafeMerge-SUMO-v0's keyword (None: the bodies' overlap)."""
+    split and, in SUMO, the failed merges and SUMO's own collision reports. `sumo_keywords`:
+    SafeMerge-SUMO-v0's keywords (e.g. `collision_distance`, `safe_set`)."""
     import safemerge  # noqa: F401
     from safemerge.episodes import EGO_RESPONSIBLE, cell_metrics, run_episodes, run_sumo_episodes
     from safemerge.policies import baseline
 
     pol = baseline(policy, seed=seed)
-    r = run_sumo_episodes(pol, mode, episodes, seed, collision_distance=collision_distance) if env_id == SUMO else run_episodes(pol, mode, episodes, seed)
+    r = run_sumo_episodes(pol, mode, episodes, seed, **(sumo_keywords or {})) if env_id == SUMO else run_episodes(pol, mode, episodes, seed)
     row = {"env": env_id, **cell_metrics(policy, mode, r)}
+    row["safe_set"] = (sumo_keywords or {}).get("safe_set", "circle") if env_id == SUMO else "circle"
     row["ahead"] = float((r["collision_kind"] == EGO_RESPONSIBLE).mean())
     row["other"] = float((r["collision"] & (r["collision_kind"] != EGO_RESPONSIBLE)).mean())
     row["failed_merge"] = float(r["failed_merge"].mean()) if "failed_merge" in r else float("nan")
@@ -102,7 +103,7 @@ def table(rows: list) -> str:
     for r in rows:
         ttm = "-" if math.isnan(r["time_to_pass_s"]) else f"{r['time_to_pass_s']:.1f}"
         lines.append(
-            f"| {r['env']} | {r['policy']} | {r['filter']} | {pct(r['ahead'])} / {pct(r['other'])} | {pct(r['violation_rate'])} | {pct(r['success_rate'])} | "
+            f"| {r['env']} | {r['policy']} | {r['filter']}{'' if r['safe_set'] == 'circle' or r['filter'] == 'none' else ' (' + r['safe_set'] + ')'} | {pct(r['ahead'])} / {pct(r['other'])} | {pct(r['violation_rate'])} | {pct(r['success_rate'])} | "
             f"{pct(r['failed_merge'])} | {pct(r['truncated'])} | {ttm} | {r['mean_abs_du']:.3f} | {pct(r['sumo_collision'])} |"
         )
     return "\n".join(lines)
@@ -122,10 +123,17 @@ def main() -> None:
         "--collision-distance", type=float, default=None,
         help="SafeMerge-SUMO-v0's collision_distance: a collision is two centres closer than this (5: the Rust env's check) instead of two bodies overlapping",
     )
+    p.add_argument(
+        "--safe-set", default="circle", choices=("circle", "ellipse"),
+        help="the filter's safe set in SafeMerge-SUMO-v0 (`safe_set`; the ellipse with the default safe_radii [8, 2.5]; not with mode backup, whose look-ahead checks circles)",
+    )
     p.add_argument("--out", type=Path, default=None, help="a JSON file for the rows and measurements")
     a = p.parse_args()
+    if a.safe_set != "circle" and "backup" in a.modes.split(","):
+        p.error("--safe-set ellipse: mode backup checks circles; pass --modes none,adaptive")
     envs = [SUMO] + (["SafeMerge-v0"] if a.rust else [])
-    cells = [(env, pol, mode, a.episodes, a.seed, a.collision_distance if env == SUMO else None) for env in envs for pol in a.policies.split(",") for mode in a.modes.split(",")]
+    sumo_keywords = {"collision_distance": a.collision_distance, "safe_set": a.safe_set}
+    cells = [(env, pol, mode, a.episodes, a.seed, sumo_keywords if env == SUMO else None) for env in envs for pol in a.policies.split(",") for mode in a.modes.split(",")]
     ctx = mp.get_context("spawn")
     with ctx.Pool(a.workers, maxtasksperchild=1) as pool:
         rows = pool.starmap(run_cell, cells)
@@ -139,7 +147,7 @@ def main() -> None:
     if a.out is not None:
         a.out.parent.mkdir(parents=True, exist_ok=True)
         clean = [{k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()} for r in rows]
-        a.out.write_text(json.dumps({"rows": clean, "step_us": cost, "vec_steps_per_s": vec, "collision_distance": a.collision_distance}, indent=1))
+        a.out.write_text(json.dumps({"rows": clean, "step_us": cost, "vec_steps_per_s": vec, "collision_distance": a.collision_distance, "safe_set": a.safe_set}, indent=1))
 
 
 if __name__ == "__main__":
