@@ -277,6 +277,48 @@ def test_a_car_passing_on_the_next_lane(collision_distance):
     env.close()
 
 
+@pytest.mark.parametrize("safe_set", ["circle", "ellipse"])
+def test_the_ellipse_lets_a_car_drive_abreast_on_the_next_lane(safe_set):
+    """A main-road car drives abreast of the ego, 3.2 m to the side at the ego's 20 m/s, with
+    `adaptive`, u_bar = 0 and no assumed noise (`noise_std` = 0: the geometry alone). The circle
+    (R_safe = 8 m) has it inside the safe set and changes the action; the lane-aware ellipse
+    (safe_radii [8, 2.5]) has it outside (h = 0.64) and not closing, and the action passes
+    unchanged while the two drive abreast."""
+    env = _lone_ego(filter="adaptive", ego_s=(-20, -20), safe_set=safe_set, noise_std=0.0)
+    env.reset(seed=0)
+    u = env.unwrapped
+    ls = u.sumo
+    ls.vehicle.setLaneChangeMode("ego", 0)
+    front = u.state()["pos"][0] + 2.5 + 600.0  # abreast; main_up starts at x = -600
+    ls.vehicle.add("p", "main", typeID="average", departLane="0", departPos=str(front), departSpeed="20")
+    action = sm.policies.Scales.of().to_action(np.zeros(1))[0]
+    infos = []
+    for k in range(30):
+        if k == 1:
+            ls.vehicle.setSpeedMode("p", 0)
+            ls.vehicle.setLaneChangeMode("p", 0)
+        if "p" in ls.vehicle.getIDList():
+            ls.vehicle.setSpeed("p", 20.0)
+        *_, terminated, truncated, info = env.step(action)
+        infos.append(info)
+        if terminated or truncated:
+            break
+    assert len(infos) == 30 and infos[2]["min_distance"] < 4.0
+    if safe_set == "circle":
+        assert max(abs(i["u_safe"] - i["u_nominal"]) for i in infos[2:6]) > 0.5
+    else:
+        abreast = [i for i in infos[2:] if i["min_distance"] < 4.0]
+        assert len(abreast) == 28
+        assert max(abs(i["u_safe"] - i["u_nominal"]) for i in abreast) < 1e-9
+        assert not any(i["filter_active"] for i in abreast)
+    env.close()
+
+
+def test_the_ellipse_is_refused_with_backup():
+    with pytest.raises(ValueError, match="safe_set"):
+        gym.make("SafeMerge-SUMO-v0", filter="backup", safe_set="ellipse")
+
+
 def _frame_of(env):
     frame = env.render()
     assert frame.shape == (240, 800, 3) and frame.dtype == np.uint8
