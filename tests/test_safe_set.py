@@ -117,3 +117,24 @@ def test_env_keywords_and_scenario_table_take_the_safe_set():
             gym.make("SafeMerge-v0", **kwargs)
     with pytest.raises(ValueError, match="safe_set"):
         sm.Simulator(scenario={"filter": {"safe_set": "ellipse", "mode": "backup"}}, seed=0)
+
+
+@pytest.mark.parametrize("r_lat", [1.9, 2.0, 2.5, 3.0])
+def test_a_car_abreast_under_noise_needs_the_hand_derived_alpha(r_lat):
+    """A car abreast at lateral d with the ego's velocity and per-axis velocity noise σ: Δv = 0,
+    QΔx = (0, d/r²), A = 0, so the condition α·h ≥ T reads α(d²/r² − 1) ≥ 2zσ·d/r² (k = 2):
+    α* = 2zσd / (d² − r²). At d = 3.2 m, σ = 0.2 m/s, η = 0.99 it exceeds ᾱ = 0.5 for r_lat
+    above 2.07 m (docs/design.md): the noise, not the geometry, then raises α."""
+    from statistics import NormalDist
+
+    d, sigma = LANE, 0.2
+    z = NormalDist().inv_cdf(0.99)
+    flt = sm.SafetyFilter(mode="adaptive", alpha=0.5, safe_set="ellipse", safe_radii=(8.0, r_lat))
+    res = flt.filter(
+        ego_pos=[0.0, 0.0], ego_vel=[20.0, 0.0], ego_dir=[1.0, 0.0], others_pos=[[0.0, d]],
+        others_vel=[[20.0, 0.0]], u_nominal=0.0, others_noise_cov=[[[sigma**2, 0.0], [0.0, sigma**2]]],
+    )
+    want = 2.0 * z * sigma * d / (d * d - r_lat * r_lat)
+    assert res.alpha_min == pytest.approx(want, rel=1e-9)
+    assert res.alpha == pytest.approx(max(0.5, want), rel=1e-9)
+    assert res.u == 0.0 and res.feasible
