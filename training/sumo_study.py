@@ -38,7 +38,10 @@ def run_cell(env_id: str, policy: str, mode: str, episodes: int, seed: int = 0, 
     pol = baseline(policy, seed=seed)
     r = run_sumo_episodes(pol, mode, episodes, seed, **(sumo_keywords or {})) if env_id == SUMO else run_episodes(pol, mode, episodes, seed)
     row = {"env": env_id, **cell_metrics(policy, mode, r)}
-    row["safe_set"] = (sumo_keywords or {}).get("safe_set", "circle") if env_id == SUMO else "circle"
+    kw = sumo_keywords or {}
+    row["safe_set"] = kw.get("safe_set", "circle") if env_id == SUMO else "circle"
+    if row["safe_set"] != "circle":
+        row["safe_set"] += " " + "/".join(f"{r:g}" for r in kw.get("safe_radii", (8.0, 2.5)))
     row["ahead"] = float((r["collision_kind"] == EGO_RESPONSIBLE).mean())
     row["other"] = float((r["collision"] & (r["collision_kind"] != EGO_RESPONSIBLE)).mean())
     row["failed_merge"] = float(r["failed_merge"].mean()) if "failed_merge" in r else float("nan")
@@ -127,12 +130,15 @@ def main() -> None:
         "--safe-set", default="circle", choices=("circle", "ellipse"),
         help="the filter's safe set in SafeMerge-SUMO-v0 (`safe_set`; the ellipse with the default safe_radii [8, 2.5]; not with mode backup, whose look-ahead checks circles)",
     )
+    p.add_argument("--safe-radii", type=float, nargs=2, default=None, metavar=("R_LON", "R_LAT"), help="the ellipse's radii (`safe_radii`; default [8, 2.5])")
     p.add_argument("--out", type=Path, default=None, help="a JSON file for the rows and measurements")
     a = p.parse_args()
     if a.safe_set != "circle" and "backup" in a.modes.split(","):
         p.error("--safe-set ellipse: mode backup checks circles; pass --modes none,adaptive")
     envs = [SUMO] + (["SafeMerge-v0"] if a.rust else [])
-    sumo_keywords = {"collision_distance": a.collision_distance, "safe_set": a.safe_set}
+    sumo_keywords = {"collision_distance": a.collision_distance, "safe_set": a.safe_set, "safe_radii": a.safe_radii}
+    if a.safe_radii is not None:
+        sumo_keywords["safe_radii"] = tuple(a.safe_radii)
     cells = [(env, pol, mode, a.episodes, a.seed, sumo_keywords if env == SUMO else None) for env in envs for pol in a.policies.split(",") for mode in a.modes.split(",")]
     ctx = mp.get_context("spawn")
     with ctx.Pool(a.workers, maxtasksperchild=1) as pool:
@@ -147,7 +153,7 @@ def main() -> None:
     if a.out is not None:
         a.out.parent.mkdir(parents=True, exist_ok=True)
         clean = [{k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()} for r in rows]
-        a.out.write_text(json.dumps({"rows": clean, "step_us": cost, "vec_steps_per_s": vec, "collision_distance": a.collision_distance, "safe_set": a.safe_set}, indent=1))
+        a.out.write_text(json.dumps({"rows": clean, "step_us": cost, "vec_steps_per_s": vec, "collision_distance": a.collision_distance, "safe_set": a.safe_set, "safe_radii": a.safe_radii}, indent=1))
 
 
 if __name__ == "__main__":
