@@ -136,7 +136,7 @@ def main() -> None:
     if a.safe_set != "circle" and "backup" in a.modes.split(","):
         p.error("--safe-set ellipse: mode backup checks circles; pass --modes none,adaptive")
     envs = [SUMO] + (["SafeMerge-v0"] if a.rust else [])
-    sumo_keywords = {"collision_distance": a.collision_distance, "safe_set": a.safe_set, "safe_radii": a.safe_radii}
+    sumo_keywords = {"collision_distance": a.collision_distance, "safe_set": a.safe_set}
     if a.safe_radii is not None:
         sumo_keywords["safe_radii"] = tuple(a.safe_radii)
     cells = [(env, pol, mode, a.episodes, a.seed, sumo_keywords if env == SUMO else None) for env in envs for pol in a.policies.split(",") for mode in a.modes.split(",")]
