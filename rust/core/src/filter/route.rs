@@ -100,6 +100,20 @@ mod tests {
         assert!((a - b).norm() < 1e-12, "{a} vs {b}");
     }
 
+    /// 20 m up a 30° ramp to the merge point at the origin, then along +x; and the ramp's
+    /// direction.
+    fn ramp_30() -> (Route, Vec2) {
+        let th = 30f64.to_radians();
+        let dir = Vec2::new(th.cos(), th.sin());
+        let r = Route {
+            start: -dir * 20.0,
+            dir,
+            len: 20.0,
+            then: Vec2::x(),
+        };
+        (r, dir)
+    }
+
     #[test]
     fn a_straight_route_is_a_line() {
         let r = Route::straight(Vec2::new(1.0, 2.0), Vec2::new(0.6, 0.8));
@@ -111,15 +125,7 @@ mod tests {
 
     #[test]
     fn a_ramp_route_bends_onto_the_main_road() {
-        // 20 m up a 30° ramp to the merge point at the origin, then along +x.
-        let th = 30f64.to_radians();
-        let dir = Vec2::new(th.cos(), th.sin());
-        let r = Route {
-            start: -dir * 20.0,
-            dir,
-            len: 20.0,
-            then: Vec2::x(),
-        };
+        let (r, dir) = ramp_30();
         close(r.at(0.0), -dir * 20.0);
         close(r.at(5.0), -dir * 15.0);
         close(r.at(20.0), Vec2::zeros());
@@ -134,14 +140,7 @@ mod tests {
     /// The closed form against the nearest of 20,001 points of the span.
     #[test]
     fn distance_to_a_span_is_the_nearest_point_of_it() {
-        let th = 30f64.to_radians();
-        let dir = Vec2::new(th.cos(), th.sin());
-        let r = Route {
-            start: -dir * 20.0,
-            dir,
-            len: 20.0,
-            then: Vec2::x(),
-        };
+        let (r, _) = ramp_30();
         let spans = [
             (0.0, 5.0),
             (3.0, 20.0),
@@ -181,14 +180,7 @@ mod tests {
     /// answers, and so every `backup` decision, depend on it).
     #[test]
     fn a_point_probe_gives_distance2_to_span_to_the_bit() {
-        let th = 30f64.to_radians();
-        let dir = Vec2::new(th.cos(), th.sin());
-        let ramp = Route {
-            start: -dir * 20.0,
-            dir,
-            len: 20.0,
-            then: Vec2::x(),
-        };
+        let (ramp, _) = ramp_30();
         let straight = Route::straight(Vec2::new(-3.0, 1.5), Vec2::x());
         for r in [ramp, straight] {
             for i in 0..400 {
