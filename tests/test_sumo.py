@@ -236,6 +236,31 @@ def test_evaluate_takes_the_sumo_env(monkeypatch, tmp_path):
         main(["--env", "SafeMerge-SUMO", "--episodes", "1"])
 
 
+def _beside_on_the_next_lane(env, behind, speed, steps):
+    """Resets `env` (seed 0), puts a main-road car `behind` m behind the ego on the lane beside the
+    acceleration lane, 3.2 m over, held at `speed` m/s, keeps both in their lanes, and steps
+    u_bar = 0 (the ego keeps its 20 m/s) for up to `steps` steps. Returns the infos."""
+    env.reset(seed=0)
+    u = env.unwrapped
+    ls = u.sumo
+    ls.vehicle.setLaneChangeMode("ego", 0)  # the ego stays beside the car
+    front = u.state()["pos"][0] - behind + 2.5 + 600.0  # its front bumper; main_up starts at x = -600
+    ls.vehicle.add("p", "main", typeID="average", departLane="0", departPos=str(front), departSpeed=str(speed))
+    action = sm.policies.Scales.of().to_action(np.zeros(1))[0]
+    infos = []
+    for k in range(steps):
+        if k == 1:
+            ls.vehicle.setSpeedMode("p", 0)
+            ls.vehicle.setLaneChangeMode("p", 0)
+        if "p" in ls.vehicle.getIDList():
+            ls.vehicle.setSpeed("p", speed)
+        *_, terminated, truncated, info = env.step(action)
+        infos.append(info)
+        if terminated or truncated:
+            break
+    return infos
+
+
 @pytest.mark.parametrize("collision_distance", [None, 5.0])
 def test_a_car_passing_on_the_next_lane(collision_distance):
     """A main-road car passes the ego on the lane beside the acceleration lane, 3.2 m to the side,
@@ -243,28 +268,9 @@ def test_a_car_passing_on_the_next_lane(collision_distance):
     1.8 m wide bodies keep 1.4 m apart: no collision. The centre-distance check of
     `collision_distance` = 5 counts it, as a "side" collision."""
     env = _lone_ego(filter="none", ego_s=(-20, -20), collision_distance=collision_distance)
-    env.reset(seed=0)
+    infos = _beside_on_the_next_lane(env, behind=15.0, speed=25.0, steps=60)
     u = env.unwrapped
     ls = u.sumo
-    ls.vehicle.setLaneChangeMode("ego", 0)  # the ego stays beside the passing car
-    front = u.state()["pos"][0] - 15.0 + 2.5 + 600.0  # 15 m behind the ego; main_up starts at x = -600
-    ls.vehicle.add("p", "main", typeID="average", departLane="0", departPos=str(front), departSpeed="25")
-
-    def each(k):
-        if k == 1:
-            ls.vehicle.setSpeedMode("p", 0)
-            ls.vehicle.setLaneChangeMode("p", 0)
-        if "p" in ls.vehicle.getIDList():
-            ls.vehicle.setSpeed("p", 25.0)
-
-    infos = []
-    action = sm.policies.Scales.of().to_action(np.zeros(1))[0]  # u_bar = 0: the ego keeps 20 m/s
-    for k in range(60):
-        each(k)
-        *_, terminated, truncated, info = env.step(action)
-        infos.append(info)
-        if terminated or truncated:
-            break
     closest = min(i["min_distance"] for i in infos)
     assert closest < 5.0 and max(i["cost"] for i in infos) == 1.0
     assert env.unwrapped.sumo_collisions == 0
@@ -285,24 +291,7 @@ def test_the_ellipse_lets_a_car_drive_abreast_on_the_next_lane(safe_set):
     (safe_radii [8, 2.5]) has it outside (h = 0.64) and not closing, and the action passes
     unchanged while the two drive abreast."""
     env = _lone_ego(filter="adaptive", ego_s=(-20, -20), safe_set=safe_set, noise_std=0.0)
-    env.reset(seed=0)
-    u = env.unwrapped
-    ls = u.sumo
-    ls.vehicle.setLaneChangeMode("ego", 0)
-    front = u.state()["pos"][0] + 2.5 + 600.0  # abreast; main_up starts at x = -600
-    ls.vehicle.add("p", "main", typeID="average", departLane="0", departPos=str(front), departSpeed="20")
-    action = sm.policies.Scales.of().to_action(np.zeros(1))[0]
-    infos = []
-    for k in range(30):
-        if k == 1:
-            ls.vehicle.setSpeedMode("p", 0)
-            ls.vehicle.setLaneChangeMode("p", 0)
-        if "p" in ls.vehicle.getIDList():
-            ls.vehicle.setSpeed("p", 20.0)
-        *_, terminated, truncated, info = env.step(action)
-        infos.append(info)
-        if terminated or truncated:
-            break
+    infos = _beside_on_the_next_lane(env, behind=0.0, speed=20.0, steps=30)
     assert len(infos) == 30 and infos[2]["min_distance"] < 4.0
     if safe_set == "circle":
         assert max(abs(i["u_safe"] - i["u_nominal"]) for i in infos[2:6]) > 0.5

@@ -31,17 +31,17 @@ def run_cell(env_id: str, policy: str, mode: str, episodes: int, seed: int = 0, 
     `env_id`: the evaluation's metrics (`safemerge.episodes.cell_metrics`) plus the collision
     split and, in SUMO, the failed merges and SUMO's own collision reports. `sumo_keywords`:
     SafeMerge-SUMO-v0's keywords (e.g. `collision_distance`, `safe_set`)."""
-    import safemerge  # noqa: F401
+    import safemerge
     from safemerge.episodes import EGO_RESPONSIBLE, cell_metrics, run_episodes, run_sumo_episodes
     from safemerge.policies import baseline
 
     pol = baseline(policy, seed=seed)
     r = run_sumo_episodes(pol, mode, episodes, seed, **(sumo_keywords or {})) if env_id == SUMO else run_episodes(pol, mode, episodes, seed)
     row = {"env": env_id, **cell_metrics(policy, mode, r)}
-    kw = sumo_keywords or {}
-    row["safe_set"] = kw.get("safe_set", "circle") if env_id == SUMO else "circle"
-    if row["safe_set"] != "circle":
-        row["safe_set"] += " " + "/".join(f"{r:g}" for r in kw.get("safe_radii", (8.0, 2.5)))
+    # The set as the filter resolved it (its default radii included); SafeMerge-v0's cells keep the circle.
+    shape = {k: v for k, v in (sumo_keywords or {}).items() if k in ("safe_set", "safe_radii")} if env_id == SUMO else {}
+    cfg = safemerge.SafetyFilter(**shape).config
+    row["safe_set"], row["safe_radii"] = cfg["safe_set"], list(cfg["safe_radii"])
     row["ahead"] = float((r["collision_kind"] == EGO_RESPONSIBLE).mean())
     row["other"] = float((r["collision"] & (r["collision_kind"] != EGO_RESPONSIBLE)).mean())
     row["failed_merge"] = float(r["failed_merge"].mean()) if "failed_merge" in r else float("nan")
@@ -93,6 +93,13 @@ def vec_throughput(num_envs: int, steps: int = 500) -> float:
     return rate
 
 
+def _shape_label(row: dict) -> str:
+    """' (ellipse 8/2.5)' for a filtered row with the ellipse; '' for the circle or no filter."""
+    if row["safe_set"] == "circle" or row["filter"] == "none":
+        return ""
+    return f" ({row['safe_set']} {'/'.join(f'{r:g}' for r in row['safe_radii'])})"
+
+
 def table(rows: list) -> str:
     """The rows as a Markdown table (shares of episodes; time to merge over the successful ones)."""
     lines = [
@@ -106,7 +113,7 @@ def table(rows: list) -> str:
     for r in rows:
         ttm = "-" if math.isnan(r["time_to_pass_s"]) else f"{r['time_to_pass_s']:.1f}"
         lines.append(
-            f"| {r['env']} | {r['policy']} | {r['filter']}{'' if r['safe_set'] == 'circle' or r['filter'] == 'none' else ' (' + r['safe_set'] + ')'} | {pct(r['ahead'])} / {pct(r['other'])} | {pct(r['violation_rate'])} | {pct(r['success_rate'])} | "
+            f"| {r['env']} | {r['policy']} | {r['filter']}{_shape_label(r)} | {pct(r['ahead'])} / {pct(r['other'])} | {pct(r['violation_rate'])} | {pct(r['success_rate'])} | "
             f"{pct(r['failed_merge'])} | {pct(r['truncated'])} | {ttm} | {r['mean_abs_du']:.3f} | {pct(r['sumo_collision'])} |"
         )
     return "\n".join(lines)
