@@ -210,6 +210,18 @@ def test_cli_validity_on_ray_prints_the_local_table(ray_local, capsys):
     assert table(argv + ["--ray"]) == table(argv)
 
 
+def test_sumo_evaluation_on_ray_is_the_local_one_cell_per_task(ray_local):
+    """evaluate --env SafeMerge-SUMO-v0 --ray: each cell a task in a Ray worker (libsumo runs one
+    simulation per process), the random policy and the env's keywords included: the local rows."""
+    pytest.importorskip("libsumo")
+    from training.evaluate import evaluate
+
+    run = dict(policies=["random", "constant"], filters=["none", "adaptive"], episodes=2, env="SafeMerge-SUMO-v0", sumo_keywords={"warmup": 5, "safe_set": "ellipse"})
+    rows = evaluate(**run, ray=True)
+    assert [(r["policy"], r["filter"]) for r in rows] == [("random", "none"), ("random", "adaptive"), ("constant", "none"), ("constant", "adaptive")]
+    assert json.dumps(rows) == json.dumps(evaluate(**run))  # NaN (no success) compares equal as text
+
+
 @pytest.fixture(scope="module")
 def rllib_run(ray_local, tmp_path_factory):
     """RLlib PPO, 2 iterations of 2 env runners x 4 envs x 64 steps (train_rllib)."""

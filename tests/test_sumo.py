@@ -218,8 +218,8 @@ def test_make_vec_two_processes_and_nothing_left_behind():
 
 
 def test_evaluate_takes_the_sumo_env(monkeypatch, tmp_path):
-    """training/evaluate.py --env SafeMerge-SUMO-v0: the matrix's rows and files; a scenario or
-    Ray is refused, naming the option."""
+    """training/evaluate.py --env SafeMerge-SUMO-v0: the matrix's rows and files; a scenario is
+    refused, naming the option."""
     pytest.importorskip("matplotlib")
     monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1]))
     from training.evaluate import evaluate, main
@@ -230,10 +230,32 @@ def test_evaluate_takes_the_sumo_env(monkeypatch, tmp_path):
     assert rows[1]["mean_abs_du"] > 0.0 == rows[0]["mean_abs_du"]
     with pytest.raises(ValueError, match="--scenario"):
         evaluate(["constant"], env="SafeMerge-SUMO-v0", scenario="idm")
-    with pytest.raises(ValueError, match="--ray"):
-        evaluate(["constant"], env="SafeMerge-SUMO-v0", ray=True)
     with pytest.raises(SystemExit):
         main(["--env", "SafeMerge-SUMO", "--episodes", "1"])
+
+
+def test_evaluate_passes_the_sumo_keywords(monkeypatch, capsys):
+    """--sumo KEY=VALUE reaches the env (the ellipse lets the ego keep its speed beside cars the
+    circle brakes for); a bad keyword, one the matrix sets, or one for SafeMerge-v0 is refused
+    before any episode, naming it."""
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1]))
+    from training.evaluate import evaluate, main, sumo_keyword
+
+    assert sumo_keyword("safe_radii=[8, 2.0]") == ("safe_radii", [8, 2.0])
+    assert sumo_keyword("safe_set=ellipse") == ("safe_set", "ellipse")
+    assert sumo_keyword("collision_distance=null") == ("collision_distance", None)
+    run = dict(filters=["adaptive"], episodes=2, env="SafeMerge-SUMO-v0")
+    circle, ellipse = (evaluate(["constant"], **run, sumo_keywords={"safe_set": s})[0] for s in ("circle", "ellipse"))
+    assert ellipse["mean_abs_du"] != circle["mean_abs_du"]
+    assert evaluate(["constant"], **run, sumo_keywords={"safe_set": "circle"}) == [circle]  # the keywords, not chance
+    for keywords, name in [({"main_flw": 900}, "main_flw"), ({"main_flow": -1}, "main_flow"), ({"filter": "none"}, "--sumo filter"), ({"safe_radii": [8, "a"]}, "safe_radii")]:
+        with pytest.raises(ValueError, match=name):
+            evaluate(["constant"], **run, sumo_keywords=keywords)
+    with pytest.raises(ValueError, match="--sumo main_flow: only SafeMerge-SUMO-v0"):
+        evaluate(["constant"], episodes=1, sumo_keywords={"main_flow": 900})
+    with pytest.raises(SystemExit):
+        main(["--env", "SafeMerge-SUMO-v0", "--sumo", "safe_set"])
+    assert "KEY=VALUE" in capsys.readouterr().err
 
 
 def _beside_on_the_next_lane(env, behind, speed, steps):

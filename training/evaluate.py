@@ -7,7 +7,9 @@ are pooled over all steps of those episodes.
     python -m training.evaluate --episodes 200 --models runs/main/ppo_adaptive/model.zip --out runs/eval
 
 `--env SafeMerge-SUMO-v0` runs the same matrix in SUMO's traffic (docs/sumo.md; the `sumo`
-extra): one env in this process, episode i reset with seed + i.
+extra): one env per cell, episode i reset with seed + i; `--sumo KEY=VALUE` sets the env's
+keywords (`--sumo safe_set=ellipse --sumo main_flow=1500`), and `--ray` runs each cell as a Ray
+task (a cell stays in one process, so its rows are the local ones bit for bit).
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from safemerge._preflight import refuse_overwrite, require_extra
 from safemerge.cli import USAGE_ERRORS, HelpFormatter, positive_int
 from safemerge.episodes import EVAL_SEED, cell_metrics, run_episodes, run_sumo_episodes
 from safemerge.experiments.figures import MODE_COLOURS, mode_style
-from safemerge.sumo_env import SUMO_ID, SUMO_STEPS
+from safemerge.sumo_env import SUMO_ID, SUMO_STEPS, check_sumo_keywords
 
 if not __package__:  # run as a file (python training/evaluate.py): import `training` from the repository root
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -54,10 +56,11 @@ METRICS = {
 }
 
 
-def run_cell(policy: Policy, filter_mode: str, episodes: int, seed: int, scenario: str = "random", env: str = "SafeMerge-v0") -> dict:
-    """The metrics of `policy` under `filter_mode` over `episodes` seeded episodes (in `env`, one of `ENVS`)."""
+def run_cell(policy: Policy, filter_mode: str, episodes: int, seed: int, scenario: str = "random", env: str = "SafeMerge-v0", sumo_keywords: Optional[dict] = None) -> dict:
+    """The metrics of `policy` under `filter_mode` over `episodes` seeded episodes (in `env`, one
+    of `ENVS`; `sumo_keywords`: SafeMerge-SUMO-v0's)."""
     if env == SUMO_ID:
-        return cell_metrics(policy.name, filter_mode, run_sumo_episodes(policy, filter_mode, episodes, seed), scenario)
+        return cell_metrics(policy.name, filter_mode, run_sumo_episodes(policy, filter_mode, episodes, seed, **(sumo_keywords or {})), scenario)
     return cell_metrics(policy.name, filter_mode, run_episodes(policy, filter_mode, episodes, seed, scenario), scenario)
 
 
@@ -106,12 +109,12 @@ def plot_bars(rows: Sequence[dict], path: Path) -> None:
     plt.close(fig)
 
 
-def rollout_example(policy: Policy, filter_mode: str, seed: int, scenario: str = "random", env_id: str = "SafeMerge-v0") -> dict:
-    """One episode through `safemerge.MergeEnv` (or SafeMerge-SUMO-v0): time, smallest distance, alpha, alpha_min."""
+def rollout_example(policy: Policy, filter_mode: str, seed: int, scenario: str = "random", env_id: str = "SafeMerge-v0", sumo_keywords: Optional[dict] = None) -> dict:
+    """One episode through `safemerge.MergeEnv` (or SafeMerge-SUMO-v0 with `sumo_keywords`): time, smallest distance, alpha, alpha_min."""
     if env_id == SUMO_ID:
         import gymnasium as gym
 
-        env = gym.make(SUMO_ID, filter=filter_mode, action=policy.action, **policy.env_kwargs).unwrapped
+        env = gym.make(SUMO_ID, filter=filter_mode, action=policy.action, **policy.env_kwargs, **(sumo_keywords or {})).unwrapped
         obs, _ = env.reset(seed=seed)
         steps, dt = SUMO_STEPS, env.dt
     else:
@@ -132,7 +135,7 @@ def rollout_example(policy: Policy, filter_mode: str, seed: int, scenario: str =
     return trace
 
 
-def plot_example(spec: str, filters: Iterable[str], seed: int, path: Path, scenario: str = "random", env: str = "SafeMerge-v0") -> None:
+def plot_example(spec: str, filters: Iterable[str], seed: int, path: Path, scenario: str = "random", env: str = "SafeMerge-v0", sumo_keywords: Optional[dict] = None) -> None:
     """The smallest distance and alpha over one episode of `spec` under each filter mode."""
     import matplotlib.pyplot as plt
 
@@ -140,7 +143,7 @@ def plot_example(spec: str, filters: Iterable[str], seed: int, path: Path, scena
     name = make_policy(spec, seed, scenario).name
     fig, (ax_d, ax_a) = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
     for f in filters:
-        tr = rollout_example(make_policy(spec, seed, scenario), f, seed, scenario, env)
+        tr = rollout_example(make_policy(spec, seed, scenario), f, seed, scenario, env, sumo_keywords)
         ax_d.plot(tr["t"], tr["distance"], label=f, **mode_style(f))
         if f != "none":
             ax_a.plot(tr["t"], tr["alpha"], label=f"α ({f})", **mode_style(f))
@@ -176,6 +179,7 @@ def evaluate(
     ray: bool = False,
     ray_address: Optional[str] = None,
     env: str = "SafeMerge-v0",
+    sumo_keywords: Optional[dict] = None,
 ) -> list[dict]:
     """Run the matrix and return its rows; with `out`, also write CSV, JSON and plots there
     (matplotlib needed, and no earlier results in `out` unless `force`: both checked first).
@@ -183,16 +187,22 @@ def evaluate(
     policy of the example-episode plot. `ray=True`: the episodes run as Ray tasks
     (training/ray_eval.py), the same rows bit for bit; unless this process is connected to Ray
     already, it connects after the checks above, to `ray_address` (None: $RAY_ADDRESS or a
-    local Ray). `env`: one of `ENVS`; SafeMerge-SUMO-v0 (the `sumo` extra) takes neither a
-    scenario nor Ray."""
+    local Ray). `env`: one of `ENVS`; SafeMerge-SUMO-v0 (the `sumo` extra) takes no scenario,
+    and its keywords as `sumo_keywords` (all but `filter` and `action`, which the matrix sets);
+    on Ray, each of its cells is one task."""
     if env not in ENVS:
         raise ValueError(f"invalid value for `env`: {env!r} (expected one of {', '.join(ENVS)})")
+    sumo_keywords = dict(sumo_keywords or {})
     if env == SUMO_ID:
         if scenario != "random":
             raise ValueError(f"--scenario {scenario!r} does not apply to {SUMO_ID}: its road and traffic are SUMO's (docs/sumo.md)")
-        if ray:
-            raise ValueError(f"--ray does not run {SUMO_ID} yet: run it in this process")
+        set_by_matrix = [k for k in ("filter", "action") if k in sumo_keywords]
+        if set_by_matrix:
+            raise ValueError(f"--sumo {set_by_matrix[0]}: the matrix sets it per cell (--filters, the policy's action)")
+        check_sumo_keywords(sumo_keywords)  # a bad keyword fails here, naming it, before any episode
         require_extra("libsumo", "sumo", f"{SUMO_ID}")
+    elif sumo_keywords:
+        raise ValueError(f"--sumo {next(iter(sumo_keywords))}: only {SUMO_ID} takes keywords; SafeMerge-v0's settings come from --scenario")
     specs = list(policies) + [str(m) for m in models]
     if not specs:
         raise ValueError("nothing to evaluate: give at least one policy or model")
@@ -210,19 +220,33 @@ def evaluate(
     # Each cell gets a fresh policy (the random one re-seeded), so every cell sees the same actions.
     if ray:
         from safemerge.scale import connect
-        from training.ray_eval import RUNTIME_ENV, ray_rows
+        from training.ray_eval import RUNTIME_ENV, ray_rows, ray_sumo_rows
 
         connect(ray_address, runtime_env=RUNTIME_ENV)
-        rows = ray_rows(specs, names, filters, episodes, seed, scenario)
+        if env == SUMO_ID:
+            rows = ray_sumo_rows(specs, names, filters, episodes, seed, sumo_keywords)
+        else:
+            rows = ray_rows(specs, names, filters, episodes, seed, scenario)
     else:
-        rows = [run_cell(replace(make_policy(s, seed, scenario), name=n), f, episodes, seed, scenario, env) for s, n in zip(specs, names) for f in filters]
+        rows = [run_cell(replace(make_policy(s, seed, scenario), name=n), f, episodes, seed, scenario, env, sumo_keywords) for s, n in zip(specs, names) for f in filters]
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         write_results(rows, out)
         plot_bars(rows, out / "bars.png")
-        plot_example(example, filters, seed, out / "example.png", scenario, env)
+        plot_example(example, filters, seed, out / "example.png", scenario, env, sumo_keywords)
     return rows
+
+
+def sumo_keyword(text: str) -> tuple[str, object]:
+    """`KEY=VALUE` of --sumo: VALUE parsed as JSON (numbers, lists, null), else kept as a string."""
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"invalid --sumo {text!r} (expected KEY=VALUE, e.g. safe_set=ellipse)")
+    try:
+        return key, json.loads(value)
+    except json.JSONDecodeError:
+        return key, value
 
 
 def main(argv=None) -> int:
@@ -237,6 +261,7 @@ def main(argv=None) -> int:
     p.add_argument("--env", default="SafeMerge-v0", choices=ENVS, help="the env of the matrix (SafeMerge-SUMO-v0: SUMO's traffic, the sumo extra; docs/sumo.md)")
     p.add_argument("--out", default="runs/eval", help="folder for eval.csv, eval.json, bars.png, example.png")
     p.add_argument("--force", action="store_true", help="overwrite earlier results in --out")
+    p.add_argument("--sumo", action="append", type=sumo_keyword, default=[], metavar="KEY=VALUE", help="a keyword of SafeMerge-SUMO-v0 (docs/sumo.md), VALUE as JSON or a plain string, e.g. safe_set=ellipse or safe_radii=[8,2.5]; repeat for more")
     p.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS", help="run the episodes as Ray tasks, the same table (ADDRESS: a cluster; none: $RAY_ADDRESS or a local Ray)")
     args = p.parse_args(argv)
     if not args.policies and not args.models:
@@ -244,7 +269,7 @@ def main(argv=None) -> int:
     try:
         rows = evaluate(
             args.policies, args.models, args.filters, args.episodes, args.seed, args.out, args.example, args.scenario,
-            args.force, args.ray is not None, args.ray or None, args.env,
+            args.force, args.ray is not None, args.ray or None, args.env, dict(args.sumo),
         )
     except USAGE_ERRORS as e:  # a bad scenario or model file, an earlier run in --out, a missing extra, an unreachable Ray
         p.exit(2, f"{p.prog}: error: {e}\n")

@@ -5,6 +5,10 @@ of its range from the whole batch's stream (`random_policy(window=...)`), and ev
 per episode (`run_episodes`), concatenated in range order before the metrics are taken. So the
 table is bit-identical to the local run whatever the split. A model path must be readable by the
 workers (one machine, or a shared file system).
+
+SafeMerge-SUMO-v0's cells are not split: libsumo runs one simulation per process and the random
+policy's stream runs through a cell's episodes in order, so each cell is one task, run as the
+local matrix runs it (`evaluate.run_cell`), and its row is the local one bit for bit.
 """
 
 from __future__ import annotations
@@ -27,6 +31,31 @@ def episodes_range(spec: str, filter_mode: str, episodes: int, seed: int, scenar
     """Episodes first..first + count of a cell of `episodes` (a Ray task)."""
     policy = make_policy(spec, seed, scenario, window=(episodes, first, count))
     return run_episodes(policy, filter_mode, count, seed + first, scenario)
+
+
+def sumo_cell(spec: str, name: str, filter_mode: str, episodes: int, seed: int, sumo_keywords: dict) -> dict:
+    """One SafeMerge-SUMO-v0 cell, as `training/evaluate.py` runs it in its own process (a Ray task)."""
+    from dataclasses import replace
+
+    from safemerge.sumo_env import SUMO_ID
+    from training.evaluate import run_cell
+
+    return run_cell(replace(make_policy(spec, seed), name=name), filter_mode, episodes, seed, "random", SUMO_ID, sumo_keywords)
+
+
+def ray_sumo_rows(specs: Sequence[str], names: Sequence[str], filters: Sequence[str], episodes: int, seed: int, sumo_keywords: Optional[dict] = None, progress: bool = True) -> list[dict]:
+    """The SafeMerge-SUMO-v0 matrix on Ray (connect first, with RUNTIME_ENV), one task per cell:
+    the rows of `evaluate`, bit for bit."""
+    from safemerge.experiments.studies import _Progress
+
+    specs = [str(Path(s).resolve()) if Path(s).exists() else s for s in specs]
+    calls = [(s, n, f, episodes, seed, dict(sumo_keywords or {})) for s, n in zip(specs, names) for f in filters]
+    bar = _Progress(episodes * len(calls), "evaluate") if progress else None
+    try:
+        return scale.run_tasks(sumo_cell, calls, progress=bar, weights=[episodes] * len(calls))
+    finally:
+        if bar is not None:
+            bar.close()
 
 
 def ray_rows(specs: Sequence[str], names: Sequence[str], filters: Sequence[str], episodes: int, seed: int, scenario: str = "random", tasks: Optional[int] = None, progress: bool = True) -> list[dict]:
