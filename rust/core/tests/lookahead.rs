@@ -728,4 +728,73 @@ proptest! {
         prop_assert_eq!(got.0.to_bits(), want.0.to_bits(), "cap {} against {}", got.0, want.0);
         prop_assert_eq!(got.1, want.1);
     }
+
+    /// The spans check keeps each vehicle's span and required distance per step over the checks
+    /// of one scene (plan/known.rs, `KnownSpans`): one scratch kept over scenes (one prediction's
+    /// buffers refilled, as the filter does), window ages, margins and checks must answer to the
+    /// bit as a fresh scratch per check, where every value is computed where it is needed. Some
+    /// scenes start a vehicle inside R_safe (no plan valid: every candidate is scored), and a
+    /// run of decisions commits plans whose aged windows are checked at the next steps.
+    #[test]
+    fn the_spans_check_with_kept_steps_is_the_check_computed_afresh(
+        worlds in prop::collection::vec(
+            (car(), prop::collection::vec((car(), bounds_strategy()), 1..4), any::<bool>()), 1..4),
+        plans in prop::collection::vec((0.0..1.0f64, 0usize..5, 0usize..60, any::<bool>(), any::<bool>()), 1..10),
+    ) {
+        let bits = |pc: &PlanCheck| (pc.valid, pc.min_distance.to_bits());
+        let score_bits = |r: &Option<(Score, f64)>| r.map(|(sc, d)| {
+            (sc.ahead.to_bits(), sc.behind.to_bits(), sc.clearance.to_bits(), d.to_bits())
+        });
+        let mut pred = Prediction::default();
+        let mut kept = Scratch::default();
+        let mut work = Work::default();
+        for (ego, others, close) in &worlds {
+            let (mut ego, mut cars) = (*ego, others.iter().map(|(c, _)| *c).collect::<Vec<_>>());
+            let bounds: Vec<AccBounds> = others.iter().map(|(_, b)| *b).collect();
+            if *close {
+                // 4 m ahead on the ego's lane: inside R_safe, no plan is valid.
+                cars[0] = Car { ramp: ego.ramp, s: ego.s + 4.0, v: cars[0].v };
+            }
+            // Single checks and scores, each against a fresh scratch.
+            pred.tracks = tracks_with(&ego, &cars, &bounds, 0.05).tracks;
+            let sc = scene(&ego, &mut pred);
+            let l = lim();
+            let (lo, hi) = l.bounds(ego.v);
+            let mut rival: Option<Score> = None;
+            for &(frac, which, aged, wide, score) in &plans {
+                let c = Check { margin: if wide { 0.5 } else { 0.3 }, ..chk() };
+                let u = lo + frac * (hi - lo);
+                let target = match which { 0 => l.v_min, 1 => l.v_max, k => cars[(k - 2) % cars.len()].v };
+                let w = Window { steps: 80 - aged, aged };
+                if score {
+                    let got = score_plan(&c, &sc, u, target, w, &mut kept, rival.as_ref());
+                    let want = score_plan(&c, &sc, u, target, w, &mut Scratch::default(), rival.as_ref());
+                    prop_assert_eq!(score_bits(&got), score_bits(&want));
+                    if let Some((s, _)) = got {
+                        rival = Some(s);
+                    }
+                } else {
+                    let got = check_plan(&c, &sc, u, target, w, &mut kept);
+                    let want = check_plan(&c, &sc, u, target, w, &mut Scratch::default());
+                    prop_assert_eq!(bits(&got), bits(&want));
+                }
+            }
+            // Decisions over a few steps (the committed plan checked over its aged window),
+            // kept buffers against fresh ones.
+            let mut la = Lookahead::default();
+            for _ in 0..6 {
+                pred.tracks = tracks_with(&ego, &cars, &bounds, 0.05).tracks;
+                let sc = scene(&ego, &mut pred);
+                let mut fresh = la.clone();
+                let u0 = l.bounds(ego.v).1;
+                let got = la.decide(&chk(), &sc, u0, 80, &mut work);
+                let want = fresh.decide(&chk(), &sc, u0, 80, &mut Work::default());
+                prop_assert_eq!(
+                    (got.u.to_bits(), got.maneuver, got.accepted, got.valid, got.min_distance.to_bits()),
+                    (want.u.to_bits(), want.maneuver, want.accepted, want.valid, want.min_distance.to_bits())
+                );
+                step(&mut ego, &mut cars, got.u);
+            }
+        }
+    }
 }

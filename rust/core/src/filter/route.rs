@@ -57,16 +57,30 @@ impl Route {
     /// (a ≤ b): the nearest point of each leg's part, in closed form.
     #[inline]
     pub fn distance2_to_span(&self, p: Vec2, a: f64, b: f64) -> f64 {
+        self.distance2_to_probe(p, &self.span_probe(a, b))
+    }
+
+    /// What [`Self::distance2_to_span`] takes from the span alone (each leg's part of it), so that
+    /// a check that measures many points against one span computes it once.
+    #[inline]
+    pub fn span_probe(&self, a: f64, b: f64) -> SpanProbe {
+        SpanProbe {
+            first: (a <= self.len).then(|| (a, b.min(self.len))),
+            second: (b > self.len).then(|| (a.max(self.len) - self.len, b - self.len)),
+        }
+    }
+
+    /// The squared distance from `p` to the span `probe` of this route ([`Self::span_probe`]).
+    #[inline]
+    pub fn distance2_to_probe(&self, p: Vec2, probe: &SpanProbe) -> f64 {
         let mut best = f64::INFINITY;
-        if a <= self.len {
-            let t = (p - self.start).dot(&self.dir).clamp(a, b.min(self.len));
+        if let Some((lo, hi)) = probe.first {
+            let t = (p - self.start).dot(&self.dir).clamp(lo, hi);
             best = (p - self.start - self.dir * t).norm_squared();
         }
-        if b > self.len {
+        if let Some((lo, hi)) = probe.second {
             let c = self.corner();
-            let t = (p - c)
-                .dot(&self.then)
-                .clamp(a.max(self.len) - self.len, b - self.len);
+            let t = (p - c).dot(&self.then).clamp(lo, hi);
             best = best.min((p - c - self.then * t).norm_squared());
         }
         best
@@ -83,6 +97,14 @@ impl Route {
             (self.corner(), self.then * (q - self.len))
         }
     }
+}
+
+/// A span of a route as each leg holds it ([`Route::span_probe`]): the path lengths along the
+/// first leg, and along the second from its corner (None: the span misses that leg).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SpanProbe {
+    first: Option<(f64, f64)>,
+    second: Option<(f64, f64)>,
 }
 
 /// Routes of the ego and of each other vehicle (same order as `FilterInput::others`).

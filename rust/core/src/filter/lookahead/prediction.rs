@@ -414,7 +414,13 @@ pub struct Scene<'a> {
     pub ids: Ids<'a>,
     /// Every other vehicle is checked at its constant speed (the closed-form path applies).
     pub constant: bool,
+    /// This scene's number, unique in the process: what a plan check keeps from one check of a
+    /// scene to the next is kept for this number only.
+    key: u64,
 }
+
+/// The last scene's number ([`Scene::key`]).
+static SCENES: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
 
 impl<'a> Scene<'a> {
     /// The scene of `others` with their `spans` ([`Track::span`] of each, unaged; empty when
@@ -437,7 +443,19 @@ impl<'a> Scene<'a> {
             leaders,
             ids,
             constant,
+            key: SCENES.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1,
         }
+    }
+
+    /// This scene's number and where its others and spans lie: equal for two scenes only when
+    /// they are copies of one scene with the same others and spans (the fields are public).
+    #[inline]
+    pub(crate) fn key(&self) -> (u64, [usize; 4]) {
+        let (o, s) = (self.others, self.spans);
+        (
+            self.key,
+            [o.as_ptr() as usize, o.len(), s.as_ptr() as usize, s.len()],
+        )
     }
 }
 

@@ -32,6 +32,7 @@ mod check;
 mod constant;
 mod contingency;
 mod ego;
+mod known;
 mod spans;
 
 pub use check::{check_plan, score_plan};
@@ -39,9 +40,10 @@ pub use constant::tail_min_distance;
 pub use contingency::{contingency_bound, contingency_holds};
 pub use spans::tail_min_span_distance;
 
-use super::prediction::{Scene, Span, Track};
+use super::prediction::{Scene, Track};
 use crate::filter::route::Route;
 use ego::EgoProfile;
+use known::KnownSpans;
 
 /// The ego's acceleration and speed limits (the filter's configuration).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -229,9 +231,11 @@ impl<'a> Tally<'a> {
 /// `b` at a speed in `vb` (either leg of each route): the norm is convex, so the extremes suffice.
 #[inline(always)]
 fn relative_speed(a: &Route, va: (f64, f64), b: &Route, vb: (f64, f64)) -> f64 {
+    // A straight route's legs share one direction: the maximum over it once is the same.
+    let legs = |r: &Route| if r.then == r.dir { 1 } else { 2 };
     let mut r: f64 = 0.0;
-    for de in [a.dir, a.then] {
-        for dm in [b.dir, b.then] {
+    for de in &[a.dir, a.then][..legs(a)] {
+        for dm in &[b.dir, b.then][..legs(b)] {
             for ve in [va.0, va.1] {
                 r = r.max((de * ve - dm * vb.0).norm());
                 if vb.1 != vb.0 {
@@ -241,6 +245,18 @@ fn relative_speed(a: &Route, va: (f64, f64), b: &Route, vb: (f64, f64)) -> f64 {
         }
     }
     r
+}
+
+/// A vehicle within reach in the spans check: the step it is sampled at next, how fast the
+/// clearance to it can fall per step, the step from which its speeds and the ego's are all
+/// constant, and how far it is checked.
+#[derive(Debug, Clone, Copy)]
+struct SpanPair {
+    m: usize,
+    next: usize,
+    lip: f64,
+    steady: usize,
+    horizon: usize,
 }
 
 /// Reused buffers of [`check_plan`] (no allocation per call once warm).
@@ -254,9 +270,9 @@ pub struct Scratch {
     /// The ego's path length and speed per step, when its profile has no closed form.
     ego_s: Vec<f64>,
     ego_v: Vec<f64>,
-    /// The step from which each pair's speeds are all constant, and how far it is checked.
-    steady: Vec<usize>,
-    horizon: Vec<usize>,
-    /// The others' spans for a plan checked some steps after it was made.
-    aged_spans: Vec<Span>,
+    /// The spans check's pairs within reach.
+    pairs: Vec<SpanPair>,
+    /// What the spans check computed per vehicle and step for the scene, for a fresh window
+    /// and for an aged one.
+    known: [KnownSpans; 2],
 }

@@ -3,7 +3,7 @@
 //! closed form.
 
 use super::{
-    relative_speed, Check, EgoProfile, PlanCheck, Scene, Score, Scratch, Span, Tally, Track, Until,
+    relative_speed, Check, EgoProfile, PlanCheck, Scene, Score, Scratch, SpanPair, Tally, Until,
     Window, REACTING_SCORE_STEPS, SPEED_EPS,
 };
 use crate::filter::route::Route;
@@ -27,14 +27,10 @@ pub(super) fn check_spans(
         return Tally::new(until).end();
     }
     let Scratch {
-        active,
-        next,
-        lip,
         ego_s,
         ego_v,
-        aged_spans,
-        steady,
-        horizon,
+        pairs,
+        known,
         ..
     } = scratch;
     // The ego's path length and speed at every step: closed form when it applies, else
@@ -68,68 +64,65 @@ pub(super) fn check_spans(
     let ve = (scene.v.min(v1).min(target), scene.v.max(v1).max(target));
     let t_end = n as f64 * dt;
     let n_end = (n + aged) as f64;
-    // A committed plan checked later counts the responses of the vehicles behind from when it
-    // was made.
-    aged_spans.clear();
-    if aged > 0 && scene.others.iter().any(Track::responds) {
-        aged_spans.extend(scene.others.iter().map(|t| t.span(dt, aged)));
-    }
-    let spans: &[Span] = if aged_spans.is_empty() {
-        scene.spans
-    } else {
-        aged_spans
-    };
-    active.clear();
-    lip.clear();
-    lip.resize(scene.others.len(), 0.0);
-    steady.clear();
-    steady.resize(scene.others.len(), n);
-    horizon.clear();
-    horizon.resize(scene.others.len(), n);
+    // The fresh window's steps and the committed plan's (aged) are kept apart.
+    let known = &mut known[usize::from(aged > 0)];
+    known.prepare(scene, aged, chk.r_safe, chk.margin, dt);
+    let spans = known.spans(scene);
+    pairs.clear();
     for (m, t) in scene.others.iter().enumerate() {
         // The distance to a span changes no faster than to either end, or than the ego moves
         // across the route's line (the normal part of any relative velocity along it): so at
         // most the largest relative speed over the speeds the ends reach.
         let rel = relative_speed(&scene.ego, ve, &t.route, spans[m].speeds());
-        // From here on every speed is constant, and the rest of the window has a closed form.
-        // A score samples on to the end: the credit it gives a violation needs its step.
-        steady[m] = match until {
-            Until::Violation => ego_hold
-                .max(spans[m].low.steady_step())
-                .max(spans[m].high.steady_step())
-                .min(n),
-            Until::End(_) => n,
-        };
-        horizon[m] = match until {
-            Until::End(_) if t.bounds.reacts => REACTING_SCORE_STEPS.min(n),
-            _ => n,
-        };
         let d0 = (scene.ego.start - t.route.start).norm();
         let c_end = chk.margin + t.spread * n_end.sqrt() + t.drift * n_end;
         if d0 - rel * t_end > chk.r_safe + c_end {
             continue;
         }
-        lip[m] = rel * dt + t.spread + t.drift;
-        active.push(m);
+        pairs.push(SpanPair {
+            m,
+            next: 1,
+            lip: rel * dt + t.spread + t.drift,
+            // From here on every speed is constant, and the rest of the window has a closed
+            // form. A score samples on to the end: the credit it gives a violation needs its
+            // step.
+            steady: match until {
+                Until::Violation => ego_hold
+                    .max(spans[m].low.steady_step())
+                    .max(spans[m].high.steady_step())
+                    .min(n),
+                Until::End(_) => n,
+            },
+            horizon: match until {
+                Until::End(_) if t.bounds.reacts => REACTING_SCORE_STEPS.min(n),
+                _ => n,
+            },
+        });
     }
-    next.clear();
-    next.resize(scene.others.len(), 1);
     let mut tally = Tally::new(until);
-    // In step order across the pairs: the earliest violation ends the check first.
-    while let Some(&m) = active.iter().min_by_key(|&&m| next[m]) {
-        let k = next[m];
+    // In step order across the pairs (the first of equals in the scene's order): the earliest
+    // violation ends the check first.
+    while !pairs.is_empty() {
+        let mut i = 0;
+        for (j, q) in pairs.iter().enumerate().skip(1) {
+            if q.next < pairs[i].next {
+                i = j;
+            }
+        }
+        let p = &mut pairs[i];
+        let (m, k) = (p.m, p.next);
         if k > n {
             break;
         }
         let t = &scene.others[m];
-        let sp = &spans[m];
-        if k > horizon[m] {
-            next[m] = usize::MAX;
+        if k > p.horizon {
+            p.next = usize::MAX;
             continue;
         }
-        if k > steady[m] {
+        if k > p.steady {
             // The rest of the window in continuous time, with the margin of its end.
-            let ks = steady[m];
+            let ks = p.steady;
+            let sp = &known.spans(scene)[m];
             let (low, high) = (&sp.low, &sp.high);
             let d = tail_min_span_distance(
                 &scene.ego,
@@ -143,28 +136,34 @@ pub(super) fn check_spans(
             if tally.sample(t.responds(), d * d, need, ks as f64 * dt) {
                 break;
             }
-            next[m] = usize::MAX;
+            p.next = usize::MAX;
             continue;
         }
+        let st = known.step(scene, m, k);
         let pe = scene.ego.at(s_at(k));
-        let d2 = t.route.distance2_to_span(pe, sp.low.s(k), sp.high.s(k));
-        let ka = (k + aged) as f64;
-        let need = chk.r_safe + chk.margin + t.spread * ka.sqrt() + t.drift * ka;
-        if tally.sample(t.responds(), d2, need, k as f64 * dt) {
+        let d2 = t.route.distance2_to_probe(pe, &st.probe);
+        let need = st.need;
+        if tally.sample(t.responds(), d2, need, st.at) {
             break;
         }
-        // Truncation (not `floor`, a libm call without SSE4.1); 1 step while violated.
-        let skip = ((d2.sqrt() - need) / lip[m]) as usize;
-        // The steady step itself is sampled, so that the tail starts where a sample was taken.
-        let due = k.saturating_add(skip.max(1));
-        next[m] = if k < steady[m] {
-            due.min(steady[m])
+        // Truncation (not `floor`, a libm call without SSE4.1); 1 step while violated. Through
+        // i64 (one instruction, where usize takes a dozen): the same below 2⁵², and any step
+        // past the window ends the pair alike.
+        let x = (d2.sqrt() - need) / p.lip;
+        let due = if x >= TRUNC_EXACT {
+            usize::MAX
+        } else if x >= 1.0 {
+            k.saturating_add(x as i64 as usize)
         } else {
-            due
+            k + 1
         };
+        p.next = if k < p.steady { due.min(p.steady) } else { due };
     }
     tally.end()
 }
+
+/// Below this, `x as i64` truncates as `x as usize` does, and a step count lies above any window.
+const TRUNC_EXACT: f64 = 4_503_599_627_370_496.0; // 2⁵²
 
 /// The smallest distance over a duration `dur` between a point moving at constant speed along
 /// route `re` (path length and speed `ego` at the start) and the span of route `rm` between two
