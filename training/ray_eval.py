@@ -19,7 +19,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from safemerge import scale
-from safemerge.episodes import cell_metrics, run_episodes
+from safemerge.episodes import cell_metrics, run_episodes, run_sumo_episodes
 from training.policies import make_policy
 
 #: The job's runtime_env (`scale.connect(..., runtime_env=RUNTIME_ENV)`): the workers import
@@ -34,13 +34,10 @@ def episodes_range(spec: str, filter_mode: str, episodes: int, seed: int, scenar
 
 
 def sumo_cell(spec: str, name: str, filter_mode: str, episodes: int, seed: int, sumo_keywords: dict) -> dict:
-    """One SafeMerge-SUMO-v0 cell, as `training/evaluate.py` runs it in its own process (a Ray task)."""
-    from dataclasses import replace
-
-    from safemerge.sumo_env import SUMO_ID
-    from training.evaluate import run_cell
-
-    return run_cell(replace(make_policy(spec, seed), name=name), filter_mode, episodes, seed, "random", SUMO_ID, sumo_keywords)
+    """One SafeMerge-SUMO-v0 cell as `training/evaluate.py` runs it locally: a fresh policy, the
+    cell's episodes in order in this process (a Ray task)."""
+    policy = make_policy(spec, seed)
+    return cell_metrics(name, filter_mode, run_sumo_episodes(policy, filter_mode, episodes, seed, **sumo_keywords))
 
 
 def ray_sumo_rows(specs: Sequence[str], names: Sequence[str], filters: Sequence[str], episodes: int, seed: int, sumo_keywords: Optional[dict] = None, progress: bool = True) -> list[dict]:
