@@ -430,6 +430,17 @@ def test_malformed_requests_get_clear_errors_and_the_server_goes_on(server):
         gym.make("SafeMerge-v0", server=server.addr, scenario={"bogus": 1})
 
 
+def test_server_stops_on_sigint_it_inherited_ignored():
+    """A server a script started in the background (which ignores SIGINT in its jobs, and Python
+    keeps an inherited SIG_IGN) still stops on SIGINT."""
+    before = signal.signal(signal.SIGINT, signal.SIG_IGN)  # the child inherits it
+    try:
+        srv = start_server()
+    finally:
+        signal.signal(signal.SIGINT, before)
+    assert srv.stop(signal.SIGINT) == 0
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_server_stops_cleanly_on_a_signal_with_a_client_connected(sig):
     srv = start_server()

@@ -90,6 +90,9 @@ def _serve(args) -> int:
     if args.port > 65535:
         raise ValueError(f"invalid value for `--port`: {args.port} (expected 0..=65535)")
     signal.signal(signal.SIGTERM, _terminate)
+    # Ctrl-C stops it even where SIGINT came in ignored (a job a script put in the background):
+    # Python leaves an inherited SIG_IGN in place, so SIGINT would never reach the poll below.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         _core.serve(args.host, args.port, max_worlds=args.max_worlds, max_num_envs=args.max_num_envs, max_message_bytes=args.max_message_bytes)
     except KeyboardInterrupt:
