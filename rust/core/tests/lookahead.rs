@@ -798,3 +798,95 @@ proptest! {
         }
     }
 }
+
+/// The prediction of `others` with every one's bounds [-8, 0] m/s² (the default envelope).
+fn braking_tracks(ego: &Car, others: &[Car]) -> Prediction {
+    tracks_with(
+        ego,
+        others,
+        &vec![AccBounds::new(-8.0, 0.0); others.len()],
+        0.0,
+    )
+}
+
+/// A ramp vehicle almost beside the ego, about to join ahead of it: full throttle keeps the
+/// contingency (the ego passes ahead of the joiner's hardest braking), braking hard does not
+/// (the ego falls in behind it, too close). The actions that keep it are not an interval from
+/// U_min, so the bound says nothing of the actions below it, and a decision that applies one
+/// of them must not report it valid.
+#[test]
+fn a_joiner_ahead_kept_by_full_throttle_and_broken_by_braking() {
+    let ego = Car {
+        ramp: false,
+        s: -58.0,
+        v: 25.3,
+    };
+    let joiner = Car {
+        ramp: true,
+        s: -52.0,
+        v: 23.2,
+    };
+    let mut pred = braking_tracks(&ego, &[joiner]);
+    let sc = scene(&ego, &mut pred);
+    assert_eq!(sc.leaders.len(), 1, "the joiner is owed the contingency");
+    assert!(matches!(sc.others[0].role, Role::Merging { ahead: true }));
+    let (c, n) = (chk(), 120);
+    let (lo, hi) = lim().bounds(ego.v);
+    assert!(contingency_holds(&c, &sc, hi, n), "full throttle keeps it");
+    assert!(!contingency_holds(&c, &sc, lo, n), "braking hard breaks it");
+    assert_eq!(contingency_bound(&c, &sc, lo, hi, n), (hi, true));
+    assert!(!joiners_kept(&c, &sc, lo, n));
+    let d = Lookahead::default().decide(&c, &sc, lo, n, &mut Work::default());
+    assert_eq!(d.u, lo, "the action stays as decided");
+    assert!(
+        !d.valid,
+        "braking hard breaks the joiner's contingency, yet reported valid"
+    );
+}
+
+/// Whatever the first stage proposes, a decision reported valid applies an action that keeps
+/// the contingency owed to every leader, ramp vehicles joining ahead among them (seeded scenes
+/// near the merge point: the ego on the main road, one or two ramp vehicles about as far from
+/// it, some behind it).
+#[test]
+fn a_valid_decision_keeps_every_contingency() {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let (c, n) = (chk(), 120);
+    let (mut valid, mut joiners) = (0, 0);
+    for _ in 0..4000 {
+        let ego = Car {
+            ramp: false,
+            s: rng.random_range(-80.0..-20.0),
+            v: rng.random_range(5.0..30.0),
+        };
+        let others: Vec<Car> = (0..rng.random_range(1..=2))
+            .map(|_| Car {
+                ramp: true,
+                s: (ego.s + rng.random_range(-10.0..25.0)).min(-1.0),
+                v: rng.random_range(0.0..30.0),
+            })
+            .collect();
+        let mut pred = braking_tracks(&ego, &others);
+        let sc = scene(&ego, &mut pred);
+        joiners += usize::from(!sc.leaders.is_empty());
+        let (lo, hi) = lim().bounds(ego.v);
+        for j in 0..=8 {
+            let u0 = lo + (hi - lo) * j as f64 / 8.0;
+            let d = Lookahead::default().decide(&c, &sc, u0, n, &mut Work::default());
+            if d.valid {
+                valid += 1;
+                assert!(
+                    contingency_holds(&c, &sc, d.u, n),
+                    "valid, but u = {} breaks a contingency: ego {ego:?}, others {others:?}, u0 {u0}",
+                    d.u
+                );
+            }
+        }
+    }
+    // The scenes exercise what they test.
+    assert!(
+        joiners > 1000 && valid > 5000,
+        "joiners {joiners}, valid {valid}"
+    );
+}

@@ -10,8 +10,8 @@
 //! checked with (recursive feasibility, noise-free, within the bounds).
 
 use super::plan::{
-    check_plan, contingency_bound, contingency_holds, score_plan, Check, Limits, PlanCheck, Score,
-    Scratch, Window,
+    check_plan, contingency_bound, contingency_holds, joiners_kept, score_plan, Check, Limits,
+    PlanCheck, Score, Scratch, Window,
 };
 use super::prediction::{Prediction, Scene};
 
@@ -212,26 +212,48 @@ impl Lookahead {
         }
         let (lo, hi) = lim.bounds(scene.v);
         let (cap, owed) = contingency_bound(chk, scene, lo, hi, steps);
-        // The actions that keep the contingency form an interval from `lo`: when u0 keeps it,
-        // every action up to u0 does, whatever the bisection's last step fell short by.
+        // For the vehicles ahead on the path, the actions that keep the contingency form an
+        // interval from `lo`: when u0 keeps it, every action up to u0 does, whatever the
+        // bisection's last step fell short by. (For a vehicle joining ahead they need not:
+        // `Self::owing` checks the applied action against it.)
         let cap = if u0_owed { cap.max(u0) } else { cap };
         let first = u0.min(cap);
+        let owing = |d: Decision| {
+            let checked = u0_owed && d.u == u0;
+            Self::owing(chk, scene, steps, d, first == u0, owed, checked)
+        };
         if !u0_owed {
             if let Some((b, pc)) = committed_valid_after(work, first) {
-                let d = self.accept(first, b, window, pc, scene);
-                return Self::owing(d, first == u0, owed);
+                return owing(self.accept(first, b, window, pc, scene));
             }
         }
         Self::fill_order(&lim, scene, &mut work.order);
-        let d = self.decide_in(chk, scene, first, cap, window, live, work);
-        Self::owing(d, first == u0, owed)
+        owing(self.decide_in(chk, scene, first, cap, window, live, work))
     }
 
     /// `d` with the first stage counted as accepted only if it was not capped, and valid only if
-    /// the vehicles ahead can be given what they are owed.
-    fn owing(mut d: Decision, uncapped: bool, owed: bool) -> Decision {
+    /// the vehicles ahead can be given what they are owed (`owed`) and its action gives it them.
+    ///
+    /// Every action up to the bound keeps the contingency owed to the vehicles ahead on the
+    /// path. A vehicle joining ahead is different: the actions that keep its contingency need
+    /// not form an interval ([`contingency_bound`]), so the action applied is checked against
+    /// each such vehicle, unless it was already (`checked`: u0, which keeps every one). The
+    /// action stays as decided; only its validity is reported as it is.
+    #[allow(clippy::too_many_arguments)] // the decision's inputs, all of them used
+    fn owing(
+        chk: &Check,
+        scene: &Scene<'_>,
+        steps: usize,
+        mut d: Decision,
+        uncapped: bool,
+        owed: bool,
+        checked: bool,
+    ) -> Decision {
         d.accepted &= uncapped;
         d.valid &= owed;
+        if d.valid && !checked {
+            d.valid = joiners_kept(chk, scene, d.u, steps);
+        }
         d
     }
 

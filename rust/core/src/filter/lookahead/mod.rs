@@ -16,7 +16,7 @@ pub mod prediction;
 
 pub use decision::{backup_exists, with_buffers, Decision, Lookahead, Maneuver, Work};
 pub use plan::{
-    check_plan, contingency_bound, contingency_holds, score_plan, tail_min_distance,
+    check_plan, contingency_bound, contingency_holds, joiners_kept, score_plan, tail_min_distance,
     tail_min_span_distance, Check, Limits, PlanCheck, Score, Scratch, Window,
 };
 pub use prediction::{

@@ -3,7 +3,7 @@
 
 use super::{relative_speed, Check, EgoProfile, Scene};
 use crate::filter::cbf::Vec2;
-use crate::filter::lookahead::prediction::{Bang, Track};
+use crate::filter::lookahead::prediction::{Bang, Role, Track};
 
 /// What the check at step k does not take from the ego's first action: the leader's lowest
 /// profile's point there ([`Route::point_probe`](crate::filter::route::Route::point_probe)) and the
@@ -182,12 +182,19 @@ fn contingency_broken(
 }
 
 /// The largest first action in [`lo`, `hi`] (the bounds at the ego's speed) that keeps the
-/// contingency owed to every leader of the scene, and whether each one's can be kept. For one
-/// leader, the first actions that keep it form an interval holding `lo` whenever it is not
-/// empty (braking harder now only keeps the ego farther behind), so bisection finds its upper
-/// end. A leader whose contingency no action keeps (the ego is too close behind it, or it cut
-/// in too close) bounds the action to `lo`: braking as hard as possible is the response it is
-/// owed, until the gap is safe again.
+/// contingency owed to every leader of the scene, and whether each one's can be kept. For a
+/// leader ahead on the ego's path, the first actions that keep it form an interval holding
+/// `lo` whenever it is not empty (braking harder now only keeps the ego farther behind), so
+/// bisection finds its upper end. A leader whose contingency `lo` does not keep (the ego is too
+/// close behind it, or it cut in too close) bounds the action to `lo`: braking as hard as
+/// possible is the response it is owed, until the gap is safe again.
+///
+/// For a leader joining the path ahead, the actions that keep it need not be an interval from
+/// `lo`: a faster ego passes ahead of the joiner's lowest profile, a slower one falls in behind
+/// it, and those in between may break it (seen: two intervals; one in the middle that holds
+/// neither bound). The bisection then returns an action that keeps it, not always the largest,
+/// and says nothing of the actions below it: the decision checks the action it applies
+/// ([`joiners_kept`]).
 pub fn contingency_bound(
     chk: &Check,
     scene: &Scene<'_>,
@@ -228,6 +235,17 @@ pub fn contingency_bound(
 pub fn contingency_holds(chk: &Check, scene: &Scene<'_>, u: f64, steps: usize) -> bool {
     scene.leaders.iter().all(|(m, low)| {
         contingency_broken(chk, scene, *m, low, u, steps, &mut Known::default()).is_none()
+    })
+}
+
+/// Whether first action `u` keeps the contingency owed to every leader that joins the ego's
+/// path ahead of it (true when there is none). For these alone the actions that keep it need
+/// not form an interval from `lo` ([`contingency_bound`]), so an action below the bound may
+/// still break it.
+pub fn joiners_kept(chk: &Check, scene: &Scene<'_>, u: f64, steps: usize) -> bool {
+    scene.leaders.iter().all(|(m, low)| {
+        scene.others[*m].role == Role::Ahead
+            || contingency_broken(chk, scene, *m, low, u, steps, &mut Known::default()).is_none()
     })
 }
 

@@ -37,7 +37,7 @@ mod spans;
 
 pub use check::{check_plan, score_plan};
 pub use constant::tail_min_distance;
-pub use contingency::{contingency_bound, contingency_holds};
+pub use contingency::{contingency_bound, contingency_holds, joiners_kept};
 pub use spans::tail_min_span_distance;
 
 use super::prediction::{Scene, Track};
