@@ -194,7 +194,8 @@ fn contingency_broken(
 /// it, and those in between may break it (seen: two intervals; one in the middle that holds
 /// neither bound). The bisection then returns an action that keeps it, not always the largest,
 /// and says nothing of the actions below it: the decision checks the action it applies
-/// ([`joiners_kept`]).
+/// ([`joiners_kept`]). A joiner's contingency that neither `lo` nor the bound keeps is reported
+/// not kept, even where an action between them would keep it.
 pub fn contingency_bound(
     chk: &Check,
     scene: &Scene<'_>,
