@@ -839,6 +839,10 @@ fn a_joiner_ahead_kept_by_full_throttle_and_broken_by_braking() {
     let d = Lookahead::default().decide(&c, &sc, lo, n, &mut Work::default());
     assert_eq!(d.u, lo, "the action stays as decided");
     assert!(
+        d.accepted,
+        "a backup is valid after braking hard: only the contingency is broken"
+    );
+    assert!(
         !d.valid,
         "braking hard breaks the joiner's contingency, yet reported valid"
     );
@@ -847,13 +851,14 @@ fn a_joiner_ahead_kept_by_full_throttle_and_broken_by_braking() {
 /// Whatever the first stage proposes, a decision reported valid applies an action that keeps
 /// the contingency owed to every leader, ramp vehicles joining ahead among them (seeded scenes
 /// near the merge point: the ego on the main road, one or two ramp vehicles about as far from
-/// it, some behind it).
+/// it, some behind it). Each scene is decided afresh and then over a few steps with the plan
+/// committed, so that the committed plan's paths are taken too.
 #[test]
 fn a_valid_decision_keeps_every_contingency() {
     use rand::{Rng, SeedableRng};
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
     let (c, n) = (chk(), 120);
-    let (mut valid, mut joiners) = (0, 0);
+    let (mut valid, mut joiners, mut committed) = (0, 0, 0);
     for _ in 0..4000 {
         let ego = Car {
             ramp: false,
@@ -883,10 +888,30 @@ fn a_valid_decision_keeps_every_contingency() {
                 );
             }
         }
+        // A few steps with the plan committed, the first stage proposing a random action.
+        let (mut ego, mut cars) = (ego, others.clone());
+        let mut la = Lookahead::default();
+        for _ in 0..4 {
+            let mut pred = braking_tracks(&ego, &cars);
+            let sc = scene(&ego, &mut pred);
+            let (lo, hi) = lim().bounds(ego.v);
+            let u0 = rng.random_range(lo..=hi);
+            let had_commit = la.committed(&sc).is_some();
+            let d = la.decide(&c, &sc, u0, n, &mut Work::default());
+            if d.valid {
+                committed += usize::from(had_commit);
+                assert!(
+                    contingency_holds(&c, &sc, d.u, n),
+                    "valid, but u = {} breaks a contingency: ego {ego:?}, others {cars:?}, u0 {u0} (committed)",
+                    d.u
+                );
+            }
+            step(&mut ego, &mut cars, d.u);
+        }
     }
     // The scenes exercise what they test.
     assert!(
-        joiners > 1000 && valid > 5000,
-        "joiners {joiners}, valid {valid}"
+        joiners > 1000 && valid > 5000 && committed > 1000,
+        "joiners {joiners}, valid {valid}, committed {committed}"
     );
 }

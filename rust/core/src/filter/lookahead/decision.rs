@@ -67,9 +67,10 @@ pub struct Decision {
     pub maneuver: Option<Maneuver>,
     /// The first stage (the action proposed to the look-ahead) passed it unchanged.
     pub accepted: bool,
-    /// The applied plan is valid under the prediction, and braking from the next step keeps the
-    /// ego behind every vehicle ahead that may brake (false: no plan was, and the step applies
-    /// the plan that came closest, or braking cannot keep it behind one).
+    /// The applied plan is valid under the prediction, and after its action braking from the
+    /// next step keeps the ego clear of the hardest braking of every vehicle ahead or joining
+    /// ahead (false: no plan was, and the step applies the plan that came closest; or braking
+    /// cannot keep it clear of one; or the action applied breaks a joiner's contingency).
     pub valid: bool,
     /// Smallest predicted distance along the applied plan (over its whole window when none was
     /// valid).
@@ -232,13 +233,14 @@ impl Lookahead {
     }
 
     /// `d` with the first stage counted as accepted only if it was not capped, and valid only if
-    /// the vehicles ahead can be given what they are owed (`owed`) and its action gives it them.
+    /// its action keeps what every vehicle ahead or joining ahead is owed.
     ///
-    /// Every action up to the bound keeps the contingency owed to the vehicles ahead on the
-    /// path. A vehicle joining ahead is different: the actions that keep its contingency need
-    /// not form an interval ([`contingency_bound`]), so the action applied is checked against
-    /// each such vehicle, unless it was already (`checked`: u0, which keeps every one). The
-    /// action stays as decided; only its validity is reported as it is.
+    /// `checked`: the action is u0, which was checked against every one. Any other action lies
+    /// at or below the bound, which keeps the contingency of every vehicle ahead on the path
+    /// when one can be kept (`owed`). A vehicle joining ahead is different: the actions that
+    /// keep its contingency need not form an interval ([`contingency_bound`]), so the action is
+    /// checked against each such vehicle. The action stays as decided; only its validity is
+    /// reported as it is.
     #[allow(clippy::too_many_arguments)] // the decision's inputs, all of them used
     fn owing(
         chk: &Check,
@@ -250,10 +252,7 @@ impl Lookahead {
         checked: bool,
     ) -> Decision {
         d.accepted &= uncapped;
-        d.valid &= owed;
-        if d.valid && !checked {
-            d.valid = joiners_kept(chk, scene, d.u, steps);
-        }
+        d.valid = d.valid && (checked || (owed && joiners_kept(chk, scene, d.u, steps)));
         d
     }
 

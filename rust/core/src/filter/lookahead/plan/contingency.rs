@@ -185,17 +185,19 @@ fn contingency_broken(
 /// contingency owed to every leader of the scene, and whether each one's can be kept. For a
 /// leader ahead on the ego's path, the first actions that keep it form an interval holding
 /// `lo` whenever it is not empty (braking harder now only keeps the ego farther behind), so
-/// bisection finds its upper end. A leader whose contingency `lo` does not keep (the ego is too
-/// close behind it, or it cut in too close) bounds the action to `lo`: braking as hard as
-/// possible is the response it is owed, until the gap is safe again.
+/// bisection finds its upper end. A leader whose contingency neither the bound so far nor `lo`
+/// keeps (the ego is too close behind it, or it cut in too close) bounds the action to `lo` and
+/// is reported not kept: braking as hard as possible is the response it is owed, until the gap
+/// is safe again.
 ///
 /// For a leader joining the path ahead, the actions that keep it need not be an interval from
 /// `lo`: a faster ego passes ahead of the joiner's lowest profile, a slower one falls in behind
 /// it, and those in between may break it (seen: two intervals; one in the middle that holds
-/// neither bound). The bisection then returns an action that keeps it, not always the largest,
-/// and says nothing of the actions below it: the decision checks the action it applies
-/// ([`joiners_kept`]). A joiner's contingency that neither `lo` nor the bound keeps is reported
-/// not kept, even where an action between them would keep it.
+/// neither bound; one that holds `hi` and not `lo`). When the bisection runs (`lo` keeps it, the
+/// bound so far does not), it returns an action that keeps it, not always the largest; either
+/// way the bound says nothing of the actions below it, and the decision checks the action it
+/// applies ([`joiners_kept`]). A joiner's contingency that neither `lo` nor the bound keeps is
+/// reported not kept, even where an action between them would keep it.
 pub fn contingency_bound(
     chk: &Check,
     scene: &Scene<'_>,
