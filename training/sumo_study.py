@@ -4,9 +4,13 @@ SafeMerge-v0 in the same run (docs/sumo.md, "Measured").
     python training/sumo_study.py --episodes 200 --rust --workers 1 --out runs/sumo_study_200.json
 
 Episode k of every cell is reset with seed k (`--seed`). One worker process per cell at a time
-(libsumo runs one simulation per process). `training/evaluate.py --env SafeMerge-SUMO-v0` runs
-the evaluation's matrix and files; this adds the collision split, the failed merges, SUMO's own
-collision reports, the step's cost and make_vec's throughput.
+(libsumo runs one simulation per process); with `--ray [ADDRESS]` each cell (and the step-cost
+measurement) is a Ray task instead, on a local Ray or a cluster, the same rows bit for bit.
+`training/evaluate.py --env SafeMerge-SUMO-v0` runs the evaluation's matrix and files; this adds
+the collision split, the failed merges, SUMO's own collision reports, the step's cost and
+make_vec's throughput.
+
+    python training/sumo_study.py --episodes 10000 --rust --ray HOST:PORT --out runs/sumo_study_1e4.json
 """
 
 from __future__ import annotations
@@ -15,11 +19,15 @@ import argparse
 import json
 import math
 import multiprocessing as mp
+import sys
 import time
 from pathlib import Path
-from typing import Optional
+from typing import Optional, Sequence
 
 import numpy as np
+
+if not __package__:  # run as a file: import `training` from the repository root
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 POLICIES = ("random", "constant", "gap")
 MODES = ("none", "adaptive", "backup")
@@ -119,12 +127,36 @@ def table(rows: list) -> str:
     return "\n".join(lines)
 
 
-def main() -> None:
+def run_cells(cells: Sequence[tuple], cost_steps: int, workers: int, ray: Optional[str] = None) -> tuple[list, dict]:
+    """Every cell (`run_cell`'s arguments) and, unless `cost_steps` is 0, the step's cost: in
+    `workers` fresh processes, one per cell, or with `ray` (an address, "" for $RAY_ADDRESS or a
+    local Ray) one Ray task per cell. A cell runs whole in one process either way, so its row is
+    the same."""
+    if ray is not None:
+        from safemerge import scale
+        from training.ray_eval import RUNTIME_ENV
+
+        scale.connect(ray or None, runtime_env=RUNTIME_ENV)
+        rows = scale.run_tasks(run_cell, cells, weights=[c[3] for c in cells])
+        cost = scale.run_tasks(step_cost, [(cost_steps,)])[0] if cost_steps else {}
+        return rows, cost
+    ctx = mp.get_context("spawn")
+    with ctx.Pool(workers, maxtasksperchild=1) as pool:
+        rows = pool.starmap(run_cell, cells)
+        cost = pool.apply(step_cost, (cost_steps,)) if cost_steps else {}
+    return rows, cost
+
+
+def main(argv: Optional[Sequence[str]] = None) -> list:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--episodes", type=int, default=200, help="episodes per cell (the issue asks for 10^4)")
     p.add_argument("--seed", type=int, default=0, help="episode k of every cell is seeded seed + k")
     p.add_argument("--rust", action="store_true", help="add the same cells in SafeMerge-v0 (Rust), the same seeds")
     p.add_argument("--workers", type=int, default=2, help="worker processes (one simulation each)")
+    p.add_argument(
+        "--ray", nargs="?", const="", default=None, metavar="ADDRESS",
+        help="run each cell as a Ray task instead of in --workers processes, the same rows (ADDRESS: a cluster; none: $RAY_ADDRESS or a local Ray)",
+    )
     p.add_argument("--policies", default=",".join(POLICIES))
     p.add_argument("--modes", default=",".join(MODES))
     p.add_argument("--cost-steps", type=int, default=3000, help="steps of the step-cost measurement (0: skip)")
@@ -139,7 +171,7 @@ def main() -> None:
     )
     p.add_argument("--safe-radii", type=float, nargs=2, default=None, metavar=("R_LON", "R_LAT"), help="the ellipse's radii (`safe_radii`; default [8, 2.5])")
     p.add_argument("--out", type=Path, default=None, help="a JSON file for the rows and measurements")
-    a = p.parse_args()
+    a = p.parse_args(argv)
     if a.safe_set != "circle" and "backup" in a.modes.split(","):
         p.error("--safe-set ellipse: mode backup checks circles; pass --modes none,adaptive")
     envs = [SUMO] + (["SafeMerge-v0"] if a.rust else [])
@@ -147,10 +179,7 @@ def main() -> None:
     if a.safe_radii is not None:
         sumo_keywords["safe_radii"] = tuple(a.safe_radii)
     cells = [(env, pol, mode, a.episodes, a.seed, sumo_keywords if env == SUMO else None) for env in envs for pol in a.policies.split(",") for mode in a.modes.split(",")]
-    ctx = mp.get_context("spawn")
-    with ctx.Pool(a.workers, maxtasksperchild=1) as pool:
-        rows = pool.starmap(run_cell, cells)
-        cost = pool.apply(step_cost, (a.cost_steps,)) if a.cost_steps else {}
+    rows, cost = run_cells(cells, a.cost_steps, a.workers, a.ray)
     vec = {int(n): vec_throughput(int(n)) for n in a.vec.split(",") if n}
     print(table(rows))
     for env_id, us in cost.items():
@@ -161,6 +190,7 @@ def main() -> None:
         a.out.parent.mkdir(parents=True, exist_ok=True)
         clean = [{k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()} for r in rows]
         a.out.write_text(json.dumps({"rows": clean, "step_us": cost, "vec_steps_per_s": vec, "collision_distance": a.collision_distance, "safe_set": a.safe_set, "safe_radii": a.safe_radii}, indent=1))
+    return rows
 
 
 if __name__ == "__main__":
