@@ -142,7 +142,9 @@ def run_cells(cells: Sequence[tuple], cost_steps: int, workers: int, ray: Option
         return rows, cost
     ctx = mp.get_context("spawn")
     with ctx.Pool(workers, maxtasksperchild=1) as pool:
-        rows = pool.starmap(run_cell, cells)
+        # One cell per task: cells differ in length several times over, and chunks of them
+        # would leave a worker idle while another runs its chunk's last cells.
+        rows = pool.starmap(run_cell, cells, chunksize=1)
         cost = pool.apply(step_cost, (cost_steps,)) if cost_steps else {}
     return rows, cost
 
