@@ -222,13 +222,19 @@ def test_sumo_evaluation_on_ray_is_the_local_one_cell_per_task(ray_local):
     assert json.dumps(rows) == json.dumps(evaluate(**run))  # NaN (no success) compares equal as text
 
 
-def test_sumo_study_on_ray_is_the_local_one_cell_per_task(ray_local, capsys):
+def test_sumo_study_on_ray_is_the_local_one_cell_per_task(ray_local, capsys, monkeypatch):
     """training/sumo_study.py --ray: each cell a Ray task, SafeMerge-v0's cells beside SUMO's:
     the rows and the table of the local worker processes."""
     pytest.importorskip("libsumo")
+    from safemerge import scale
     from training.sumo_study import main
 
+    tasks = []
+    run_tasks = scale.run_tasks
+    monkeypatch.setattr(scale, "run_tasks", lambda fn, calls, **kw: tasks.append(len(calls)) or run_tasks(fn, calls, **kw))
+
     argv = ["--episodes", "2", "--rust", "--policies", "random,gap", "--modes", "none,backup", "--cost-steps", "0", "--vec", "", "--workers", "1"]
+
     def table() -> list:  # the table's lines (libsumo may print a warning of its own)
         return [line for line in capsys.readouterr().out.splitlines() if line.startswith("|")]
 
@@ -238,6 +244,7 @@ def test_sumo_study_on_ray_is_the_local_one_cell_per_task(ray_local, capsys):
     assert [(r["env"], r["policy"], r["filter"]) for r in on_ray] == [(e, p, f) for e in ("SafeMerge-SUMO-v0", "SafeMerge-v0") for p in ("random", "gap") for f in ("none", "backup")]
     assert json.dumps(on_ray) == json.dumps(local)  # NaN (no success) compares equal as text
     assert table() == local_table and len(local_table) == 2 + 8
+    assert tasks == [8], "the cells ran on Ray, one task each (no step-cost task with --cost-steps 0)"
 
 
 @pytest.fixture(scope="module")

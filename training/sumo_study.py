@@ -130,14 +130,20 @@ def table(rows: list) -> str:
 def run_cells(cells: Sequence[tuple], cost_steps: int, workers: int, ray: Optional[str] = None) -> tuple[list, dict]:
     """Every cell (`run_cell`'s arguments) and, unless `cost_steps` is 0, the step's cost: in
     `workers` fresh processes, one per cell, or with `ray` (an address, "" for $RAY_ADDRESS or a
-    local Ray) one Ray task per cell. A cell runs whole in one process either way, so its row is
-    the same."""
+    local Ray) one Ray task per cell, with a progress bar. A cell runs whole in one process
+    either way (a Ray worker may run several cells one after another; each builds its env and
+    policy afresh, so nothing of one carries into the next), so its row is the same."""
     if ray is not None:
         from safemerge import scale
+        from safemerge.experiments.studies import _Progress
         from training.ray_eval import RUNTIME_ENV
 
         scale.connect(ray or None, runtime_env=RUNTIME_ENV)
-        rows = scale.run_tasks(run_cell, cells, weights=[c[3] for c in cells])
+        bar = _Progress(sum(c[3] for c in cells), "sumo_study")
+        try:
+            rows = scale.run_tasks(run_cell, cells, progress=bar, weights=[c[3] for c in cells])
+        finally:
+            bar.close()
         cost = scale.run_tasks(step_cost, [(cost_steps,)])[0] if cost_steps else {}
         return rows, cost
     ctx = mp.get_context("spawn")
