@@ -236,9 +236,7 @@ pub fn contingency_bound(
 /// Whether first action `u` keeps the contingency owed to every leader of the scene (true when
 /// there is none): one check per leader, where [`contingency_bound`] bisects.
 pub fn contingency_holds(chk: &Check, scene: &Scene<'_>, u: f64, steps: usize) -> bool {
-    scene.leaders.iter().all(|(m, low)| {
-        contingency_broken(chk, scene, *m, low, u, steps, &mut Known::default()).is_none()
-    })
+    kept_by(chk, scene, u, steps, |_| true)
 }
 
 /// Whether first action `u` keeps the contingency owed to every leader that joins the ego's
@@ -246,8 +244,20 @@ pub fn contingency_holds(chk: &Check, scene: &Scene<'_>, u: f64, steps: usize) -
 /// not form an interval from `lo` ([`contingency_bound`]), so an action below the bound may
 /// still break it.
 pub fn joiners_kept(chk: &Check, scene: &Scene<'_>, u: f64, steps: usize) -> bool {
+    kept_by(chk, scene, u, steps, |t| t.role != Role::Ahead)
+}
+
+/// Whether first action `u` keeps the contingency owed to every leader whose track `which`
+/// selects: one single check each.
+fn kept_by(
+    chk: &Check,
+    scene: &Scene<'_>,
+    u: f64,
+    steps: usize,
+    which: impl Fn(&Track) -> bool,
+) -> bool {
     scene.leaders.iter().all(|(m, low)| {
-        scene.others[*m].role == Role::Ahead
+        !which(&scene.others[*m])
             || contingency_broken(chk, scene, *m, low, u, steps, &mut Known::default()).is_none()
     })
 }
